@@ -1,0 +1,306 @@
+"""FMI glue shared by the three pythonfmu slaves (no physics here).
+
+pythonfmu 0.7 writes no units, no min/max and no ``ModelStructure/InitialUnknowns``, and its
+FMU state holds registered variables only. This module supplies what is missing:
+
+- :class:`VariableTable` registers arrays of FMI variables backed by numpy arrays, keeps
+  their unit, bounds and description, checks values set by the importer, and saves and
+  restores the complete state (variables plus the slave's internal arrays);
+- :func:`complete_model_description` adds ``UnitDefinitions``, units and bounds, output
+  dependencies and ``InitialUnknowns`` to the XML that pythonfmu generates.
+
+Status codes: pythonfmu's binary maps a Python exception to ``fmi2Fatal`` and a ``do_step``
+that returns False to ``fmi2Discard``; it has no path to ``fmi2Error``. Bad input therefore
+gives ``fmi2Discard`` from ``fmi2DoStep`` (the state is left as it was) or ``fmi2Fatal``
+from ``fmi2ExitInitializationMode``, always with a log message that names the variable.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+#: SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
+UNITS = {
+    "1": {},
+    "s": {"s": 1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad.s": {"rad": 1, "s": 1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "m/rad": {"m": 1, "rad": -1},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m/(rad.s)": {"kg": 1, "m": 2, "s": -3, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+}
+
+AXES = ("x", "y", "z")
+CAUSALITY = {
+    "parameter": Fmi2Causality.parameter,
+    "calculatedParameter": Fmi2Causality.calculatedParameter,
+    "input": Fmi2Causality.input,
+    "output": Fmi2Causality.output,
+}
+
+
+class FmuInputError(ValueError):
+    """A value given to the FMU is not acceptable; the message names it."""
+
+
+@dataclass
+class _Meta:
+    unit: str | None
+    low: float | None
+    high: float | None
+    causality: str
+
+
+def _index_names(name: str, shape: tuple[int, ...]) -> list[tuple[str, tuple[int, ...]]]:
+    if shape == ():
+        return [(name, ())]
+    if len(shape) == 1:
+        return [(f"{name}[{i + 1}]", (i,)) for i in range(shape[0])]
+    return [(f"{name}[{i + 1},{j + 1}]", (i, j)) for i in range(shape[0]) for j in range(shape[1])]
+
+
+class VariableTable:
+    """FMI variables of one slave, each an element of a numpy array.
+
+    Parameters
+    ----------
+    slave : pythonfmu.Fmi2Slave
+        The slave that registers the variables.
+    """
+
+    def __init__(self, slave):
+        self._slave = slave
+        self.arrays: dict[str, np.ndarray] = {}
+        self.meta: dict[str, _Meta] = {}
+        self.by_vr: dict[int, tuple[str, str, tuple[int, ...]]] = {}
+        self.invalid: dict[str, float] = {}
+        self.feedthrough: dict[str, list[str]] = {}
+
+    def real(self, name: str, shape: tuple[int, ...] | int, causality: str, unit: str,
+             description: str, start=0.0, low: float | None = None, high: float | None = None,
+             variability: str | None = None) -> np.ndarray:
+        """Register Real variables ``name``, ``name[i]`` or ``name[i,j]`` and return their array.
+
+        ``description`` may use ``{i}``, ``{j}`` (1-based) and ``{axis}`` (x, y, z).
+        """
+        shape = (shape,) if isinstance(shape, int) else tuple(shape)
+        arr = np.array(np.broadcast_to(np.asarray(start, dtype=float), shape), dtype=float)
+        self.arrays[name] = arr
+        if variability is None:
+            variability = {"parameter": "fixed", "calculatedParameter": "fixed"}.get(
+                causality, "continuous")
+        for full, idx in _index_names(name, shape):
+            fields = {"i": idx[0] + 1 if idx else "", "j": idx[1] + 1 if len(idx) > 1 else "",
+                      "axis": AXES[idx[-1]] if idx else ""}
+            var = Real(full, causality=CAUSALITY[causality],
+                       variability=getattr(Fmi2Variability, variability),
+                       description=description.format(**fields),
+                       initial=(Fmi2Initial.calculated if causality == "calculatedParameter"
+                                else None),
+                       getter=(lambda a=arr, k=idx: float(a[k])),
+                       setter=(lambda val, a=arr, k=idx: a.__setitem__(k, val)))
+            self._slave.register_variable(var)
+            self.meta[full] = _Meta(unit, low, high, causality)
+            self.by_vr[var.value_reference] = (full, name, idx)
+        return arr
+
+    def integer(self, name: str, description: str, start: int, low: int, high: int) -> np.ndarray:
+        """Register a fixed Integer parameter and return its one-element array."""
+        arr = np.array([start], dtype=np.int64)
+        self.arrays[name] = arr
+        var = Integer(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                      description=description, getter=lambda: int(arr[0]),
+                      setter=lambda val: arr.__setitem__(0, val))
+        self._slave.register_variable(var)
+        self.meta[name] = _Meta(None, low, high, "parameter")
+        return arr
+
+    def boolean(self, name: str, description: str, start: bool) -> np.ndarray:
+        """Register a fixed Boolean parameter and return its one-element array."""
+        arr = np.array([start], dtype=bool)
+        self.arrays[name] = arr
+        var = Boolean(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                      description=description, getter=lambda: bool(arr[0]),
+                      setter=lambda val: arr.__setitem__(0, val))
+        self._slave.register_variable(var)
+        self.meta[name] = _Meta(None, None, None, "parameter")
+        return arr
+
+    # --- checks --------------------------------------------------------------------------
+    def set_reals(self, vrs, values) -> None:
+        """Store Real values set by the importer; a non-finite one is refused and logged."""
+        for vr, value in zip(vrs, values):
+            full, name, idx = self.by_vr[vr]
+            if math.isfinite(value):
+                self.arrays[name][idx] = value
+                self.invalid.pop(full, None)
+            else:
+                self.invalid[full] = value
+                self._slave.log(f"{full} = {value!r} {self.meta[full].unit or ''} refused: "
+                                "the value must be finite", Fmi2Status.error)
+
+    def bound_problems(self) -> list[str]:
+        """Every parameter outside its declared [min, max], plus refused values."""
+        out = [f"{full} = {value!r} was refused: it must be finite"
+               for full, value in self.invalid.items()]
+        for vr, (full, name, idx) in self.by_vr.items():
+            meta = self.meta[full]
+            if meta.causality != "parameter":
+                continue
+            value = self.arrays[name][idx]
+            if (meta.low is not None and value < meta.low) or (meta.high is not None and value > meta.high):
+                out.append(f"{full} = {value!r} {meta.unit} is out of range "
+                           f"[{meta.low if meta.low is not None else '-inf'}, "
+                           f"{meta.high if meta.high is not None else 'inf'}]")
+        for name, arr in self.arrays.items():
+            meta = self.meta.get(name)
+            if meta is not None and arr.dtype == np.int64:
+                if not meta.low <= arr[0] <= meta.high:
+                    out.append(f"{name} = {int(arr[0])} is out of range [{meta.low}, {meta.high}]")
+        return out
+
+    def check_step(self, internal_time: float, current_time: float, step: float) -> list[str]:
+        """Problems with an fmi2DoStep call: bad step size, wrong time, refused inputs."""
+        out = []
+        if not (math.isfinite(step) and step > 0.0):
+            out.append(f"communication step size {step!r} s must be > 0")
+        tol = 1e-9 * max(1.0, abs(internal_time))
+        if not (math.isfinite(current_time) and abs(current_time - internal_time) <= tol):
+            out.append(f"currentCommunicationPoint {current_time!r} s does not match the FMU's "
+                       f"time {internal_time!r} s")
+        out += [f"input {full} = {value!r} is not finite" for full, value in self.invalid.items()]
+        return out
+
+    # --- state ---------------------------------------------------------------------------
+    def snapshot(self, internal: dict) -> dict:
+        """Deep copy of every variable array and of the slave's internal state."""
+        state = {"__vars__": {k: v.tolist() for k, v in self.arrays.items()},
+                 "__invalid__": dict(self.invalid)}
+        for key, value in internal.items():
+            state[key] = value.tolist() if isinstance(value, np.ndarray) else copy.deepcopy(value)
+        return state
+
+    def restore(self, state: dict) -> dict:
+        """Copy saved variable values back in place; return the saved internal entries."""
+        for key, value in state["__vars__"].items():
+            self.arrays[key][...] = np.asarray(value, dtype=self.arrays[key].dtype)
+        self.invalid = dict(state["__invalid__"])
+        return {k: v for k, v in state.items() if k not in ("__vars__", "__invalid__")}
+
+
+def complete_model_description(table: VariableTable, root: Element) -> Element:
+    """Add units, bounds, output dependencies and InitialUnknowns to pythonfmu's XML."""
+    used = sorted({m.unit for m in table.meta.values() if m.unit is not None})
+    children = list(root)
+    position = [c.tag for c in children].index("CoSimulation") + 1
+    units_node = Element("UnitDefinitions")
+    for name in used:
+        unit = SubElement(units_node, "Unit", {"name": name})
+        SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+    root.insert(position, units_node)
+
+    variables = root.find("ModelVariables")
+    index_of = {}
+    outputs, initial_unknowns = [], []
+    for index, sv in enumerate(variables, start=1):
+        name = sv.get("name")
+        index_of[name] = index
+        meta = table.meta[name]
+        typed = sv[0]
+        if meta.unit is not None:
+            typed.set("unit", meta.unit)
+        if meta.low is not None:
+            typed.set("min", repr(float(meta.low)) if typed.tag == "Real" else str(meta.low))
+        if meta.high is not None:
+            typed.set("max", repr(float(meta.high)) if typed.tag == "Real" else str(meta.high))
+        if meta.causality == "output":
+            outputs.append(name)
+            initial_unknowns.append(name)
+        elif meta.causality == "calculatedParameter":
+            initial_unknowns.append(name)
+
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    if outputs:
+        node = SubElement(structure, "Outputs")
+        for name in outputs:
+            deps = table.feedthrough.get(name, [])
+            attrib = {"index": str(index_of[name]),
+                      "dependencies": " ".join(str(index_of[d]) for d in deps)}
+            if deps:
+                attrib["dependenciesKind"] = " ".join("dependent" for _ in deps)
+            SubElement(node, "Unknown", attrib)
+    if initial_unknowns:
+        node = SubElement(structure, "InitialUnknowns")
+        for name in sorted(initial_unknowns, key=index_of.get):
+            SubElement(node, "Unknown", {"index": str(index_of[name])})
+    return root
+
+
+def declare_robot_parameters(table: VariableTable) -> dict[str, np.ndarray]:
+    """Declare the robot data of design notes §1-2 as fixed parameters.
+
+    Used by the plant and by the reference model (whose predictors carry their own copy of the
+    robot model). Returns the backing arrays by parameter name.
+    """
+    from .physics import params as P
+
+    exit_low, exit_high = -1e3, 1e3
+    return {
+        "b": table.real("b", (3, 3), "parameter", "m",
+                        "cable exit point b_{i}, coordinate {axis} (paper §3)",
+                        start=np.array(P.DEFAULT_EXIT_POINTS), low=exit_low, high=exit_high),
+        "m": table.real("m", (), "parameter", "kg", "end-effector mass m (paper §3)",
+                        start=P.DEFAULT_MASS, low=1e-9),
+        "g": table.real("g", (), "parameter", "m/s2", "gravity acceleration g, along -z",
+                        start=P.DEFAULT_GRAVITY, low=1e-9),
+        "E": table.real("E", (), "parameter", "Pa", "cable modulus of elasticity E (paper eq. 5)",
+                        start=P.DEFAULT_YOUNG_MODULUS, low=1.0),
+        "d_cable": table.real("d_cable", (), "parameter", "m", "cable diameter",
+                              start=P.DEFAULT_CABLE_DIAMETER, low=1e-9),
+        "c_damp": table.real("c_damp", (), "parameter", "N.s/m",
+                             "Kelvin-Voigt cable damping (0 in the paper)",
+                             start=P.DEFAULT_CABLE_DAMPING, low=0.0),
+        "r": table.real("r", 3, "parameter", "m/rad",
+                        "drum radius incl. gear of winch {i}: cable length per winch radian (R of eq. 1)",
+                        start=P.DEFAULT_DRUM_RADIUS, low=1e-9),
+        "J": table.real("J", 3, "parameter", "kg.m2", "inertia J of winch {i} about its axis",
+                        start=P.DEFAULT_WINCH_INERTIA, low=1e-12),
+        "f_v": table.real("f_v", 3, "parameter", "N.m.s/rad", "viscous friction f_v of winch {i}",
+                          start=P.DEFAULT_VISCOUS_FRICTION, low=0.0),
+        "q0": table.real("q0", 3, "parameter", "rad",
+                         "winch angle offset q0 of winch {i} (paper eq. 1; 0 after homing)",
+                         start=0.0),
+        "ES": table.real("ES", (), "calculatedParameter", "N",
+                         "axial rigidity ES = E pi d_cable^2 / 4 of each cable"),
+    }
+
+
+def robot_from_arrays(a: dict[str, np.ndarray], l0: np.ndarray):
+    """Build :class:`RobotParams` from the arrays of :func:`declare_robot_parameters`."""
+    from .physics import params as P
+
+    es = P.cable_stiffness_product(float(a["E"][()]), float(a["d_cable"][()]))
+    a["ES"][()] = es
+    return P.RobotParams(b=a["b"].copy(), mass=float(a["m"][()]), gravity=float(a["g"][()]), es=es,
+                         r=a["r"].copy(), inertia=a["J"].copy(), friction=a["f_v"].copy(),
+                         damping=float(a["c_damp"][()]), l0=np.asarray(l0, dtype=float).copy(),
+                         q0=a["q0"].copy())

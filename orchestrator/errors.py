@@ -1,0 +1,47 @@
+"""Exceptions of the orchestrator: one small hierarchy, every message names what is at fault."""
+from __future__ import annotations
+
+
+class CosimError(Exception):
+    """Base class of every error the orchestrator raises on purpose."""
+
+
+class ScenarioError(CosimError):
+    """A scenario file is malformed; the message names the file, the key and what is allowed."""
+
+
+class InterfaceError(CosimError):
+    """FMUs do not fit their roles or connections.
+
+    Attributes
+    ----------
+    problems : list of str
+        Every mismatch found, not only the first.
+    """
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("; ".join(self.problems))
+
+
+class FmuError(CosimError):
+    """An FMI call failed.
+
+    Attributes
+    ----------
+    instance : str
+        Instance name of the FMU.
+    call : str
+        FMI function that failed.
+    time : float or None
+        Simulation time of the failure [s].
+    messages : list of str
+        What the FMU logged with a warning or worse status during the call.
+    """
+
+    def __init__(self, instance, call, time, detail, messages=()):
+        self.instance, self.call, self.time = instance, call, time
+        self.messages = list(messages)
+        where = f" at t = {time:.6g} s" if time is not None else ""
+        logged = f": {' | '.join(self.messages)}" if self.messages else ""
+        super().__init__(f"FMU instance '{instance}': {call} failed{where} ({detail}){logged}")

@@ -1,0 +1,157 @@
+"""The execution: it owns time, initializes the system, steps it and calls the observers."""
+from __future__ import annotations
+
+import logging
+import time as wallclock
+from dataclasses import dataclass, field
+
+from .errors import CosimError, FmuError
+from .slave import FmuFile, SlaveAdapter
+from .system import System, check_system
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Outcome:
+    """How a run ended.
+
+    Attributes
+    ----------
+    status : str
+        ``"completed"`` or ``"failed"``.
+    steps : int
+        Communication steps completed.
+    time : float
+        Simulation time reached [s].
+    wall_time_s : float
+        Wall-clock duration of initialization and stepping [s].
+    error : dict or None
+        For a failed run: message, instance, FMI call and time.
+    """
+
+    status: str = "completed"
+    steps: int = 0
+    time: float = 0.0
+    wall_time_s: float = 0.0
+    error: dict | None = None
+    values_at_init: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"status": self.status, "steps": self.steps, "time_reached_s": self.time,
+                "wall_time_s": self.wall_time_s, "error": self.error,
+                "values_at_init": self.values_at_init}
+
+
+def step_count(start: float, stop: float, step: float) -> int:
+    """Number of steps n with t0 + n h = stop; an error if stop - t0 is not a multiple of h."""
+    if not step > 0.0:
+        raise CosimError(f"step size {step!r} s must be > 0")
+    n = round((stop - start) / step)
+    if n < 1 or abs(start + n * step - stop) > 1e-9 * max(1.0, abs(stop)):
+        raise CosimError(f"stop time {stop!r} s is not start time {start!r} s plus a positive "
+                         f"whole number of steps of {step!r} s")
+    return n
+
+
+class Execution:
+    """Runs a :class:`System` with a coupling algorithm from ``start_time`` to ``stop_time``.
+
+    Parameters
+    ----------
+    system : System
+        FMUs, connections and order.
+    algorithm : Algorithm
+        Coupling algorithm (not yet set up).
+    start_time, stop_time, step_size : float
+        Time grid t_k = start_time + k step_size [s].
+    parameters : dict
+        Instance name -> {variable name: value}, set before initialization.
+    observers : sequence of Observer
+        Called after initialization and after each step.
+    watched : dict
+        Instance name -> variable names the observers read.
+    """
+
+    def __init__(self, system: System, algorithm, start_time: float, stop_time: float,
+                 step_size: float, parameters=None, observers=(), watched=None):
+        self.system = system
+        self.algorithm = algorithm
+        self.start_time, self.stop_time, self.step_size = start_time, stop_time, step_size
+        self.n_steps = step_count(start_time, stop_time, step_size)
+        self.parameters = dict(parameters or {})
+        self.observers = list(observers)
+        self.watched = dict(watched or {})
+        self.slaves: dict[str, SlaveAdapter] = {}
+        self._files: dict = {}
+
+    def time_of(self, k: int) -> float:
+        """Communication point k: t0 + k h, never a running sum."""
+        return self.start_time + k * self.step_size
+
+    def _load(self) -> None:
+        for inst in self.system.order:
+            path = str(self.system.fmus[inst])
+            if path not in self._files:
+                self._files[path] = FmuFile(path)
+            self.slaves[inst] = SlaveAdapter(inst, self._files[path])
+        check_system(self.system, {k: s.fmu.variables for k, s in self.slaves.items()})
+
+    def _initialize(self, outcome: Outcome) -> None:
+        for inst in self.system.order:
+            self.slaves[inst].instantiate()
+            self.slaves[inst].setup(self.start_time, self.stop_time)
+            for name, value in self.parameters.get(inst, {}).items():
+                self.slaves[inst].set_value(name, value)
+        for inst in self.system.order:
+            for c in self.system.init_couplings:
+                if c.target == inst:
+                    value = self.slaves[c.source].get_value(c.source_var)
+                    self.slaves[inst].set_value(c.target_var, value)
+                    outcome.values_at_init[f"{inst}.{c.target_var}"] = value
+            self.slaves[inst].enter_initialization()
+            self.slaves[inst].exit_initialization()
+
+    def run(self) -> Outcome:
+        """Initialize, step to the stop time, and always finish observers and free the FMUs."""
+        outcome = Outcome(time=self.start_time)
+        started = wallclock.perf_counter()
+        k = 0
+        try:
+            self._load()
+            self._initialize(outcome)
+            self.algorithm.setup(self.slaves, self.system.connections, self.system.order,
+                                 self.watched)
+            self.algorithm.initialize()
+            for obs in self.observers:
+                obs.start(self.n_steps, self.algorithm)
+            for obs in self.observers:
+                obs.observe(0, self.start_time, self.algorithm)
+            for k in range(self.n_steps):
+                self.algorithm.step(self.time_of(k), self.step_size)
+                outcome.steps = k + 1
+                outcome.time = self.time_of(k + 1)
+                for obs in self.observers:
+                    obs.observe(k + 1, outcome.time, self.algorithm)
+        except FmuError as exc:
+            outcome.status = "failed"
+            outcome.error = {"message": str(exc), "instance": exc.instance, "call": exc.call,
+                             "time": exc.time, "fmu_log": exc.messages}
+            logger.error("%s", exc)
+        except CosimError as exc:
+            outcome.status = "failed"
+            outcome.error = {"message": str(exc), "instance": None, "call": None,
+                             "time": outcome.time}
+            logger.error("%s", exc)
+        finally:
+            outcome.wall_time_s = wallclock.perf_counter() - started
+            for obs in self.observers:
+                try:
+                    obs.finish(outcome)
+                except Exception:  # one broken observer must not hide the run's own outcome
+                    logger.exception("observer %r failed to finish", obs)
+            for slave in self.slaves.values():
+                slave.close()
+            for f in self._files.values():
+                f.cleanup()
+        return outcome

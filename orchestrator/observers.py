@@ -1,0 +1,91 @@
+"""Observers, called by the execution after initialization and after every step."""
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+
+class Observer:
+    """Base observer: does nothing. Subclasses override what they need."""
+
+    def start(self, n_steps: int, algorithm) -> None:
+        """Called once, after initialization, before the first step."""
+
+    def observe(self, step: int, time: float, algorithm) -> None:
+        """Called at t0 (step 0) and after every step, with the values of ``time``."""
+
+    def finish(self, outcome) -> None:
+        """Called once at the end, also when the run failed."""
+
+
+class CsvRecorder(Observer):
+    """Streams chosen variables to a CSV file as the run goes (bounded memory).
+
+    Rows are flushed every ``flush_every`` steps and at the end, so a run that fails keeps
+    what it had recorded.
+
+    Parameters
+    ----------
+    path : path
+        CSV file to write; its folder is created.
+    variables : sequence of (instance, variable)
+        Columns after ``time``, named ``instance.variable``.
+    flush_every : int
+        Rows between flushes.
+    """
+
+    def __init__(self, path, variables, flush_every: int = 500):
+        self.path = Path(path)
+        self.variables = list(variables)
+        self.flush_every = flush_every
+        self._file = None
+        self._writer = None
+        self.rows = 0
+
+    def watched(self) -> dict:
+        out: dict[str, list[str]] = {}
+        for inst, name in self.variables:
+            out.setdefault(inst, []).append(name)
+        return out
+
+    def start(self, n_steps, algorithm):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", newline="")
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(["time"] + [f"{i}.{n}" for i, n in self.variables])
+
+    def observe(self, step, time, algorithm):
+        self._writer.writerow([repr(time)] + [repr(algorithm.value(i, n)) for i, n in self.variables])
+        self.rows += 1
+        if self.rows % self.flush_every == 0:
+            self._file.flush()
+
+    def finish(self, outcome):
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+class ProgressObserver(Observer):
+    """A tqdm progress bar, shown only when standard error is a terminal."""
+
+    def __init__(self, label: str = "co-simulation", stream=None):
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self._bar = None
+
+    def start(self, n_steps, algorithm):
+        if getattr(self.stream, "isatty", lambda: False)():
+            from tqdm import tqdm
+            self._bar = tqdm(total=n_steps, desc=self.label, unit="step", file=self.stream,
+                             mininterval=0.5)
+
+    def observe(self, step, time, algorithm):
+        if self._bar is not None and step > 0:
+            self._bar.update(1)
+
+    def finish(self, outcome):
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None

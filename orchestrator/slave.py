@@ -1,0 +1,206 @@
+"""An FMU slave adapter over fmpy's ``FMU2Slave``.
+
+Every failing FMI call becomes an :class:`~orchestrator.errors.FmuError` that names the
+instance, the FMI function, the simulation time and what the FMU logged.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import shutil
+import tempfile
+from ctypes import byref
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+
+from .errors import CosimError, FmuError
+
+logger = logging.getLogger(__name__)
+_STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+
+
+class FmuFile:
+    """An FMU archive, extracted once and shared by all its instances.
+
+    Parameters
+    ----------
+    path : path
+        The ``.fmu`` file.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise CosimError(f"FMU file '{self.path}' does not exist")
+        try:
+            self.model_description = read_model_description(str(self.path))
+        except Exception as exc:  # fmpy raises assorted types for a broken archive
+            raise CosimError(f"FMU file '{self.path}' cannot be read: {exc}") from exc
+        if self.model_description.coSimulation is None:
+            raise CosimError(f"FMU file '{self.path}' does not support co-simulation")
+        self._tmp = tempfile.mkdtemp(prefix=f"cdpr_{self.path.stem}_")
+        self.unzip_dir = extract(str(self.path), unzipdir=self._tmp)
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+
+    def cleanup(self) -> None:
+        """Delete the extracted files."""
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+@dataclass(frozen=True)
+class LogRecord:
+    """One message logged by an FMU."""
+
+    instance: str
+    status: int
+    category: str
+    message: str
+
+    def __str__(self):
+        return f"[{_STATUS[self.status] if self.status < len(_STATUS) else self.status}] {self.message}"
+
+
+class SlaveAdapter:
+    """One FMU instance, driven through fmpy.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    fmu : FmuFile
+        The extracted FMU.
+    """
+
+    def __init__(self, name: str, fmu: FmuFile):
+        self.name = name
+        self.fmu = fmu
+        md = fmu.model_description
+        self._slave = FMU2Slave(guid=md.guid, unzipDirectory=fmu.unzip_dir,
+                                modelIdentifier=md.coSimulation.modelIdentifier,
+                                instanceName=name)
+        self._log = collections.deque(maxlen=50)
+        self._pylog = logging.getLogger(f"orchestrator.fmu.{name}")
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(self._callbacks))
+        except Exception:  # the proxy only formats varargs; messages still arrive without it
+            logger.debug("fmpy logger proxy unavailable", exc_info=True)
+        self.time: float | None = None
+        self.instantiated = False
+
+    # --- logging -------------------------------------------------------------------------
+    def _on_log(self, env, instance, status, category, message):
+        record = LogRecord(self.name, int(status), (category or b"").decode("utf-8", "replace"),
+                           (message or b"").decode("utf-8", "replace"))
+        if record.status >= 1:
+            self._log.append(record)
+        level = logging.DEBUG if record.status == 0 else (
+            logging.WARNING if record.status == 1 else logging.ERROR)
+        self._pylog.log(level, "%s", record.message)
+
+    def drain_log(self) -> list[str]:
+        """Messages of warning level or worse since the last call, oldest first."""
+        out = [str(r) for r in self._log]
+        self._log.clear()
+        return out
+
+    def _call(self, call: str, fn, *args):
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            raise FmuError(self.name, call, self.time, str(exc), self.drain_log()) from None
+        except OSError as exc:  # a crash inside the binary surfaces as an access violation
+            raise FmuError(self.name, call, self.time, str(exc), self.drain_log()) from None
+
+    # --- variables -----------------------------------------------------------------------
+    def variable(self, name: str):
+        """The model variable called ``name``; a clear error if there is none."""
+        try:
+            return self.fmu.variables[name]
+        except KeyError:
+            raise CosimError(f"FMU instance '{self.name}' ({self.fmu.path.name}) has no variable "
+                             f"'{name}'") from None
+
+    def get_real(self, vrs):
+        return self._call("fmi2GetReal", self._slave.getReal, vrs)
+
+    def set_real(self, vrs, values):
+        self._call("fmi2SetReal", self._slave.setReal, vrs, values)
+
+    def set_value(self, name: str, value) -> None:
+        """Set one variable by name with the FMI type its model description declares."""
+        var = self.variable(name)
+        if var.type == "Real":
+            self._call("fmi2SetReal", self._slave.setReal, [var.valueReference], [float(value)])
+        elif var.type in ("Integer", "Enumeration"):
+            self._call("fmi2SetInteger", self._slave.setInteger, [var.valueReference], [int(value)])
+        elif var.type == "Boolean":
+            self._call("fmi2SetBoolean", self._slave.setBoolean, [var.valueReference], [bool(value)])
+        else:
+            self._call("fmi2SetString", self._slave.setString, [var.valueReference], [str(value)])
+
+    def get_value(self, name: str):
+        """Read one variable by name."""
+        var = self.variable(name)
+        getter = {"Real": self._slave.getReal, "Integer": self._slave.getInteger,
+                  "Enumeration": self._slave.getInteger, "Boolean": self._slave.getBoolean,
+                  "String": self._slave.getString}[var.type]
+        return self._call(f"fmi2Get{var.type}", getter, [var.valueReference])[0]
+
+    # --- life cycle ----------------------------------------------------------------------
+    def instantiate(self) -> None:
+        try:
+            self._slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception as exc:  # fmpy raises a bare Exception when fmi2Instantiate fails
+            raise FmuError(self.name, "fmi2Instantiate", None, str(exc), self.drain_log()) from None
+        self.instantiated = True
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self.time = start_time
+        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+
+    def enter_initialization(self) -> None:
+        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def do_step(self, time: float, step: float) -> None:
+        self.time = time
+        self._call("fmi2DoStep", self._slave.doStep, time, step)
+
+    def reset(self) -> None:
+        self._call("fmi2Reset", self._slave.reset)
+
+    def get_state(self):
+        return self._call("fmi2GetFMUstate", self._slave.getFMUstate)
+
+    def set_state(self, state) -> None:
+        self._call("fmi2SetFMUstate", self._slave.setFMUstate, state)
+
+    def free_state(self, state) -> None:
+        self._call("fmi2FreeFMUstate", self._slave.freeFMUstate, state)
+
+    def close(self) -> None:
+        """Terminate and free the instance; never raises (it runs on error paths too)."""
+        if not self.instantiated:
+            return
+        self.instantiated = False
+        try:
+            self._slave.terminate()
+        except Exception:  # a failed FMU may refuse to terminate; freeing it is still right
+            logger.debug("terminate of %s failed", self.name, exc_info=True)
+        try:
+            self._slave.freeInstance()
+        except Exception:
+            logger.warning("freeing FMU instance %s failed", self.name, exc_info=True)
