@@ -1,0 +1,129 @@
+"""``cdpr-cosim``: build the FMUs, run scenarios, reproduce the paper, check FMUs."""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from .errors import CosimError
+
+logger = logging.getLogger("orchestrator")
+
+
+def _build(args) -> int:
+    from components.build import BuildError, build_fmus
+    try:
+        built = build_fmus(args.out)
+    except BuildError as exc:
+        raise CosimError(str(exc)) from None
+    for path in built.values():
+        print(path)
+    return 0
+
+
+def _run(args) -> int:
+    from .runner import run_scenario
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario)
+    summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet)
+    metrics = summary.get("metrics", {})
+    if summary["status"] != "completed":
+        print(f"error: run stopped: {summary['error']['message']} "
+              f"(partial results in {summary['results_csv']})", file=sys.stderr)
+        return 1
+    print(f"{scenario.name}: RMS |dp| = {metrics.get('rms_norm_mm', float('nan')):.3f} mm, "
+          f"RMS dz = {metrics.get('rms_z_mm', float('nan')):.3f} mm "
+          f"({summary['wall_time_s']:.1f} s wall); wrote {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def _reproduce(args) -> int:
+    from .reproduce import reproduce
+    summary = reproduce(args.out, args.fmus, jobs=args.jobs)
+    print((Path(args.out) / "table.md").read_text(), end="")
+    failed = [n for n, r in summary["results"].items() if r["status"] != "completed"]
+    print(f"wrote {Path(args.out) / 'summary.json'} and figures in {args.out} "
+          f"({summary['wall_time_s']:.1f} s wall)")
+    if failed:
+        print(f"error: scenarios failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _check(args) -> int:
+    from .compliance import check_fmu
+    problems = [p for path in args.fmu for p in check_fmu(path)]
+    for p in problems:
+        print(p)
+    if not problems:
+        print(f"no problem found in {len(args.fmu)} FMU(s)")
+    return 1 if problems else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cdpr-cosim", description=(
+        "Elasto-dynamic model-based control of a cable-driven parallel robot "
+        "as FMI 2.0 co-simulation FMUs."))
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress and FMU messages")
+    parser.add_argument("--traceback", action="store_true", help="show a traceback on errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("build", help="build the three FMUs",
+                       description="Build CdprReference.fmu, CdprPid.fmu and CdprPlant.fmu.")
+    p.add_argument("--out", default="fmus", help="output folder (default: fmus)")
+    p.set_defaults(func=_build)
+
+    p = sub.add_parser("run", help="run one scenario file",
+                       description="Run a scenario; write DIR/results.csv and DIR/summary.json.")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's comparison (the main job)",
+                       description="Build the FMUs if missing, run the four paper scenarios, "
+                                   "write summary.json, table.md and the figures.")
+    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--fmus", default="fmus", help="folder of the FMUs (default: fmus)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="scenarios run in parallel (default: number of CPUs, at most 4)")
+    p.set_defaults(func=_reproduce)
+
+    p = sub.add_parser("check", help="list every compliance problem of FMUs",
+                       description="Validate FMUs (fmpy's validator plus units, descriptions, "
+                                   "DefaultExperiment); exit 1 if any problem is found.")
+    p.add_argument("fmu", nargs="+", help="FMU files")
+    p.set_defaults(func=_check)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if not args.verbose:
+        logging.getLogger("orchestrator.fmu").setLevel(logging.CRITICAL)
+    try:
+        return args.func(args)
+    except CosimError as exc:
+        if args.traceback:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: still one line, with the way to see more
+        if args.traceback:
+            raise
+        print(f"error: internal error: {type(exc).__name__}: {exc} (rerun with --traceback)",
+              file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""The main job: reproduce the paper's comparison (§3.3, Figs. 2b, 3, 4)."""
+from __future__ import annotations
+
+import importlib.resources
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from . import plotting
+from .errors import CosimError
+from .results import Results
+from .runner import DEFAULT_FMU_FILES, run_scenario
+from .scenario import load_scenario
+
+logger = logging.getLogger(__name__)
+
+STRATEGIES = ("rigid", "elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
+#: Paper Fig. 4 / §3.3 (RMS of ||delta p|| in mm; the paper gives no RMS delta z values).
+PAPER = {"rigid": {"rms_norm_mm": 8.27}, "elasto_static": {"rms_norm_mm": 1.41},
+         "elasto_dynamic": {"rms_norm_mm": 0.31}}
+#: Design notes §7: an independent implementation with the same defaults.
+DESIGN_NOTES = {"rigid": {"rms_norm_mm": 8.56, "rms_z_mm": 8.17},
+                "elasto_static": {"rms_norm_mm": 1.43, "rms_z_mm": 0.16},
+                "elasto_dynamic": {"rms_norm_mm": 0.46, "rms_z_mm": 0.08},
+                "elasto_dynamic_open_loop": {"rms_norm_mm": 2.12, "rms_z_mm": 0.25}}
+
+
+def paper_scenario_dir() -> Path:
+    """Folder of the shipped paper scenarios."""
+    return Path(str(importlib.resources.files("orchestrator.scenarios") / "paper"))
+
+
+def ensure_fmus(fmu_dir) -> None:
+    """Build the FMUs into ``fmu_dir`` when one is missing (in a child process, so that the
+    build's imports do not linger in this one)."""
+    fmu_dir = Path(fmu_dir)
+    if all((fmu_dir / f).is_file() for f in DEFAULT_FMU_FILES.values()):
+        return
+    logger.info("building the FMUs into %s", fmu_dir)
+    proc = subprocess.run([sys.executable, "-m", "components.build", "--out", str(fmu_dir)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CosimError(f"building the FMUs into '{fmu_dir}' failed: "
+                         f"{proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
+
+
+def _run_one(args):
+    name, scenario_path, out_dir, fmu_dir = args
+    scenario = load_scenario(scenario_path)
+    return name, run_scenario(scenario, out_dir, fmu_dir, progress=False)
+
+
+def _fmt(value):
+    return "–" if value is None else f"{value:.2f}"
+
+
+def write_table(results: dict, path) -> str:
+    """Markdown table: ours beside the paper's and the design notes' numbers."""
+    lines = ["| strategy | ours: RMS ‖δp‖ [mm] | ours: RMS δz [mm] | ours: max ‖δp‖ [mm] "
+             "| paper: RMS ‖δp‖ [mm] | design notes: RMS ‖δp‖ / δz [mm] |",
+             "|---|---|---|---|---|---|"]
+    for name in STRATEGIES:
+        r = results.get(name, {})
+        dn = DESIGN_NOTES.get(name, {})
+        lines.append(
+            f"| {plotting.LABELS[name]} | {_fmt(r.get('rms_norm_mm'))} | {_fmt(r.get('rms_z_mm'))} "
+            f"| {_fmt(r.get('max_norm_mm'))} | {_fmt(PAPER.get(name, {}).get('rms_norm_mm'))} "
+            f"| {_fmt(dn.get('rms_norm_mm'))} / {_fmt(dn.get('rms_z_mm'))} |")
+    text = "\n".join(lines) + "\n"
+    Path(path).write_text(text)
+    return text
+
+
+def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None) -> dict:
+    """Build the FMUs if needed, run the four paper scenarios, write summary, table and figures.
+
+    Returns
+    -------
+    dict
+        The content of ``summary.json``.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    ensure_fmus(fmu_dir)
+    scen_dir = paper_scenario_dir()
+    tasks = [(name, str(scen_dir / f"{name}.toml"), str(out_dir / name), str(fmu_dir))
+             for name in STRATEGIES]
+    jobs = jobs or min(len(tasks), os.cpu_count() or 1)
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            runs = dict(pool.map(_run_one, tasks))
+    else:
+        runs = dict(map(_run_one, tasks))
+
+    results, series = {}, {}
+    for name in STRATEGIES:
+        run = runs[name]
+        entry = dict(run.get("metrics", {}))
+        entry.update(status=run["status"], wall_time_s=run["wall_time_s"],
+                     reference_model=run["reference_model"], gains=run["gains"])
+        if run["status"] != "completed":
+            entry["error"] = run["error"]
+        results[name] = entry
+        if Path(run["results_csv"]).exists():
+            series[name] = Results.from_csv(run["results_csv"])
+    first = runs[STRATEGIES[0]]
+    summary = {"results": results, "paper": PAPER, "design_notes": DESIGN_NOTES,
+               "step_size_s": first["step_size_s"], "stop_time_s": first["stop_time_s"],
+               "algorithm": first["algorithm"], "wall_time_s": time.perf_counter() - started,
+               "jobs": jobs}
+    write_table(results, out_dir / "table.md")
+    if series:
+        plotting.plot_path(next(iter(series.values())), out_dir / "path_3d.png")
+        plotting.plot_error_norm(series, out_dir / "error_norm.png")
+        plotting.plot_error_z(series, out_dir / "error_z.png")
+        plotting.plot_rms_bars({n: results[n] for n in series if "rms_norm_mm" in results[n]}, PAPER,
+                               out_dir / "rms_bars.png")
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

@@ -1,0 +1,69 @@
+"""Results as named arrays, read from and written to CSV, and the paper's error metrics."""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Results:
+    """Time series by column name (``time`` plus ``instance.variable``).
+
+    Attributes
+    ----------
+    columns : dict
+        Name -> 1-D array, all of one length.
+    """
+
+    columns: dict
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.columns["time"]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def vector(self, inst: str, name: str) -> np.ndarray:
+        """Columns ``inst.name[1..3]`` stacked as an (N, 3) array."""
+        return np.column_stack([self.columns[f"{inst}.{name}[{i}]"] for i in (1, 2, 3)])
+
+    @classmethod
+    def from_csv(cls, path) -> "Results":
+        """Read a CSV written by :class:`~orchestrator.observers.CsvRecorder` (or :meth:`to_csv`)."""
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader)
+            rows = [r for r in reader if len(r) == len(header)]
+        data = np.array(rows, dtype=float).reshape(len(rows), len(header))
+        return cls({name: data[:, i].copy() for i, name in enumerate(header)})
+
+    def to_csv(self, path) -> None:
+        """Write all columns, full precision."""
+        names = list(self.columns)
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(names)
+            for row in zip(*(self.columns[n] for n in names)):
+                w.writerow([repr(float(v)) for v in row])
+
+
+def position_error(results: Results) -> np.ndarray:
+    """delta p = x_rg - x_EE [m] at every recorded communication point, shape (N, 3)."""
+    return results.vector("reference", "x_rg") - results.vector("plant", "x")
+
+
+def error_metrics(results: Results) -> dict:
+    """RMS of ||delta p||, RMS of delta z and max ||delta p||, in mm (paper Fig. 4)."""
+    dp = position_error(results)
+    norm = np.linalg.norm(dp, axis=1)
+    return {"rms_norm_mm": float(np.sqrt(np.mean(norm ** 2)) * 1e3),
+            "rms_z_mm": float(np.sqrt(np.mean(dp[:, 2] ** 2)) * 1e3),
+            "max_norm_mm": float(np.max(norm) * 1e3),
+            "samples": int(len(norm))}

@@ -1,0 +1,91 @@
+"""Run one scenario: resolve its FMUs and parameters, execute, write results and summary."""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+from fmpy import read_model_description
+
+from .algorithms import ALGORITHMS
+from .errors import CosimError
+from .execution import Execution
+from .observers import CsvRecorder, ProgressObserver
+from .results import Results, error_metrics
+from .scenario import Scenario, fmu_parameters, recorded_variables
+from .system import DEFAULT_ORDER, System
+
+logger = logging.getLogger(__name__)
+
+#: Role -> file name of our FMU in the FMU folder.
+DEFAULT_FMU_FILES = {"reference": "CdprReference.fmu", "pid": "CdprPid.fmu", "plant": "CdprPlant.fmu"}
+
+
+def resolve_fmus(scenario: Scenario, fmu_dir) -> dict:
+    """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir``."""
+    fmu_dir = Path(fmu_dir)
+    out = {}
+    for role in DEFAULT_ORDER:
+        path = Path(scenario.fmus.get(role, fmu_dir / DEFAULT_FMU_FILES[role]))
+        if not path.is_file():
+            hint = (" (run 'cdpr-cosim build' first)" if role not in scenario.fmus else "")
+            raise CosimError(f"{scenario.source}: FMU for '{role}' not found at '{path}'{hint}")
+        out[role] = str(path)
+    return out
+
+
+def _variables_of(fmus: dict) -> dict:
+    out = {}
+    for role, path in fmus.items():
+        try:
+            md = read_model_description(path)
+        except Exception as exc:  # fmpy raises assorted types for a broken archive
+            raise CosimError(f"FMU '{path}' for '{role}' cannot be read: {exc}") from exc
+        out[role] = {v.name: v for v in md.modelVariables}
+    return out
+
+
+def prepare(scenario: Scenario, fmu_dir, out_csv, progress: bool = True):
+    """Build the :class:`Execution` of a scenario (nothing runs yet)."""
+    fmus = resolve_fmus(scenario, fmu_dir)
+    variables_of = _variables_of(fmus)
+    parameters = fmu_parameters(scenario, variables_of)
+    recorded = recorded_variables(scenario, variables_of)
+    recorder = CsvRecorder(out_csv, recorded)
+    observers = [recorder] + ([ProgressObserver(scenario.name)] if progress else [])
+    sim = scenario.simulation
+    return Execution(System(fmus=fmus), ALGORITHMS[sim.algorithm](), sim.start_time,
+                     sim.stop_time, sim.step_size, parameters, observers, recorder.watched())
+
+
+def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = True) -> dict:
+    """Run a scenario; write ``results.csv`` and ``summary.json`` into ``out_dir``.
+
+    A run that fails part-way keeps the rows recorded so far, and its summary says where and
+    why it stopped.
+
+    Returns
+    -------
+    dict
+        The summary that was written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path = out_dir / "results.csv"
+    execution = prepare(scenario, fmu_dir, csv_path, progress)
+    outcome = execution.run()
+    summary = {"scenario": scenario.name, "source": scenario.source,
+               "reference_model": scenario.controller.reference_model,
+               "gains": {"kp": scenario.controller.kp, "ki": scenario.controller.ki,
+                         "kd": scenario.controller.kd},
+               "algorithm": scenario.simulation.algorithm,
+               "step_size_s": scenario.simulation.step_size,
+               "stop_time_s": scenario.simulation.stop_time,
+               "fmus": execution.system.fmus, "results_csv": str(csv_path)}
+    summary.update(outcome.as_dict())
+    if csv_path.exists():
+        results = Results.from_csv(csv_path)
+        if len(results):
+            summary["metrics"] = error_metrics(results)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

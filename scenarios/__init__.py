@@ -1,0 +1,1 @@
+"""Scenario files shipped with cdpr-cosim (installed as ``orchestrator.scenarios``)."""
