@@ -164,7 +164,7 @@ class VariableTable:
             meta = self.meta[full]
             if meta.causality != "parameter":
                 continue
-            value = self.arrays[name][idx]
+            value = float(self.arrays[name][idx])
             if (meta.low is not None and value < meta.low) or (meta.high is not None and value > meta.high):
                 out.append(f"{full} = {value!r} {meta.unit} is out of range "
                            f"[{meta.low if meta.low is not None else '-inf'}, "

@@ -107,7 +107,7 @@ class RobotParams:
                 bad = (value <= 0.0) if strict else (value < 0.0)
                 if not np.isfinite(value) or bad:
                     bound = "> 0" if strict else ">= 0"
-                    out.append(f"{name}[{i + 1}] = {value!r} {unit} is out of range: "
+                    out.append(f"{name}[{i + 1}] = {float(value)!r} {unit} is out of range: "
                                f"must be finite and {bound}")
         if not np.isfinite(self.damping) or self.damping < 0.0:
             out.append(f"damping = {self.damping!r} N.s/m is out of range: must be finite and >= 0")
@@ -209,8 +209,8 @@ class PidGains:
         for name in ("kp", "ki", "kd"):
             for i, value in enumerate(getattr(self, name)):
                 if not np.isfinite(value) or value < 0.0:
-                    out.append(f"{name}[{i + 1}] = {value!r} is out of range: must be finite and >= 0")
+                    out.append(f"{name}[{i + 1}] = {float(value)!r} is out of range: must be finite and >= 0")
         for i, value in enumerate(self.limit):
             if np.isnan(value) or value <= 0.0:
-                out.append(f"zeta_max[{i + 1}] = {value!r} N.m is out of range: must be > 0")
+                out.append(f"zeta_max[{i + 1}] = {float(value)!r} N.m is out of range: must be > 0")
         return out

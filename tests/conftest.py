@@ -1,0 +1,38 @@
+"""Shared fixtures: default robot data, and the FMUs built once per test session."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from components.physics import geometry, params, trajectory
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def helix():
+    return params.HelixParams()
+
+
+@pytest.fixture(scope="session")
+def robot(helix):
+    """Default robot, homed at the trajectory start (q = 0 there)."""
+    b = np.array(params.DEFAULT_EXIT_POINTS)
+    l0 = geometry.cable_vectors(trajectory.start_point(helix), b)[0]
+    return params.RobotParams(l0=l0)
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """The three FMUs, built by the project's own build command into a fresh folder."""
+    out = tmp_path_factory.mktemp("fmus")
+    proc = subprocess.run([sys.executable, "-m", "components.build", "--out", str(out)],
+                          capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("CdprReference", "CdprPid", "CdprPlant"):
+        assert (out / f"{name}.fmu").is_file()
+    return out

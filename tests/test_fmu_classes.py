@@ -1,0 +1,260 @@
+"""Tier 2: the three slave classes instantiated directly, without building an FMU."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from components.cdpr_pid import CdprPid
+from components.cdpr_plant import CdprPlant
+from components.cdpr_reference import CdprReference
+from components.fmi_support import FmuInputError
+from components.physics import reference as ref_physics
+
+
+def make(cls, **values):
+    slave = cls(instance_name=f"test_{cls.__name__}")
+    slave.setup_experiment(0.0)
+    setn(slave, values)
+    return slave
+
+
+def vr(slave, name):
+    return next(v.value_reference for v in slave.vars.values() if v.name == name)
+
+
+def setn(slave, mapping):
+    """Set variables by FMI name, through the slave's typed setters."""
+    for name, value in mapping.items():
+        var = next(v for v in slave.vars.values() if v.name == name)
+        setter = {"Real": slave.set_real, "Integer": slave.set_integer,
+                  "Boolean": slave.set_boolean}[type(var).__name__]
+        setter([var.value_reference], [value])
+
+
+def get(slave, name):
+    return slave.get_real([vr(slave, name)])[0]
+
+
+def messages(slave):
+    out = [(m.status.name, m.msg) for m in slave.log_queue]
+    slave.log_queue.clear()
+    return out
+
+
+def initialized_plant(**params):
+    plant = make(CdprPlant)
+    setn(plant, params)
+    plant.enter_initialization_mode()
+    plant.exit_initialization_mode()
+    return plant
+
+
+def hold_torques(plant):
+    """Torques that balance the cable tensions at rest."""
+    for i in (1, 2, 3):
+        plant.set_real([vr(plant, f"zeta[{i}]")], [0.05 * get(plant, f"tau[{i}]")])
+
+
+# --- plant ---------------------------------------------------------------------------------
+def test_plant_starts_at_rest_at_the_static_equilibrium():
+    plant = initialized_plant()
+    x = [get(plant, f"x[{i}]") for i in (1, 2, 3)]
+    np.testing.assert_allclose(np.subtract(x, [1.0, -1.0, 0.25]) * 1e3, [-4.43, -0.96, -8.34], atol=0.01)
+    hold_torques(plant)
+    for k in range(100):
+        assert plant.do_step(k * 1e-3, 1e-3)
+    # Torques equal to r * tension hold everything still: the start is a true rest state.
+    assert max(abs(get(plant, f"v[{i}]")) for i in (1, 2, 3)) < 1e-9
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_plant_refuses_a_non_finite_input(value):
+    plant = initialized_plant()
+    plant.set_real([vr(plant, "zeta[2]")], [value])
+    log = messages(plant)
+    assert any(s == "error" and "zeta[2]" in m and repr(value) in m for s, m in log)
+    before = get(plant, "x[3]")
+    assert plant.do_step(0.0, 1e-3) is False
+    assert any("zeta[2]" in m for _, m in messages(plant))
+    assert get(plant, "x[3]") == before  # nothing moved: the step was a no-op
+    plant.set_real([vr(plant, "zeta[2]")], [1.0])
+    assert plant.do_step(0.0, 1e-3) is True
+
+
+@pytest.mark.parametrize("t, h, text", [(0.0, 0.0, "step size 0.0"), (0.0, -1e-3, "step size -0.001"),
+                                        (0.5, 1e-3, "does not match"), (0.0, float("nan"), "step size nan")])
+def test_plant_refuses_a_bad_step(t, h, text):
+    plant = initialized_plant()
+    assert plant.do_step(t, h) is False
+    assert any(text in m for _, m in messages(plant))
+
+
+@pytest.mark.parametrize("name, value, text", [
+    ("m", -1.0, "m = -1.0"), ("r[2]", 0.0, "r[2] = 0.0"), ("d_cable", 0.0, "d_cable = 0.0"),
+    ("J[1]", -1e-3, "J[1] = -0.001"), ("f_v[3]", -1.0, "f_v[3] = -1.0")])
+def test_plant_refuses_an_out_of_range_parameter(name, value, text):
+    plant = make(CdprPlant)
+    plant.set_real([vr(plant, name)], [value])
+    with pytest.raises(FmuInputError, match=text.replace("[", r"\[").replace("]", r"\]")):
+        plant.exit_initialization_mode()
+    assert any(s == "error" and text in m for s, m in messages(plant))
+
+
+def test_plant_refuses_collinear_exit_points():
+    plant = make(CdprPlant)
+    for i, xyz in enumerate([(0.0, 0.0, 3.5), (1.0, 0.0, 3.5), (2.0, 0.0, 3.5)], start=1):
+        for j, c in enumerate(xyz, start=1):
+            plant.set_real([vr(plant, f"b[{i},{j}]")], [c])
+    with pytest.raises(FmuInputError, match="collinear"):
+        plant.exit_initialization_mode()
+
+
+def test_plant_refuses_to_leave_the_region_below_the_exit_points():
+    plant = initialized_plant()
+    plant.set_real([vr(plant, "f_ext[3]")], [5000.0])  # 25 g upwards
+    t, ok = 0.0, True
+    for k in range(2000):
+        ok = plant.do_step(k * 1e-3, 1e-3)
+        if not ok:
+            t = k * 1e-3
+            break
+    assert not ok
+    assert any("left the region below the exit points" in m and f"t = {t!r}" in m
+               for _, m in messages(plant))
+    assert get(plant, "x[3]") < 3.5  # the refused step did not publish a state above them
+
+
+def test_plant_warns_once_per_slack_episode():
+    plant = initialized_plant()
+    messages(plant)
+    plant.set_real([vr(plant, "zeta[1]")], [-1.0])  # unwind cable 1 hard
+    for k in range(200):
+        assert plant.do_step(k * 1e-3, 1e-3)
+    slack = [m for s, m in messages(plant) if s == "warning" and "cable 1 is slack" in m]
+    assert len(slack) == 1
+    assert get(plant, "tau[1]") == 0.0
+
+
+def test_plant_state_save_and_restore_is_bit_identical():
+    plant = initialized_plant()
+    plant.set_real([vr(plant, "zeta[1]")], [6.0])
+    for k in range(10):
+        plant.do_step(k * 1e-3, 1e-3)
+    state = plant._get_fmu_state()
+    blob = CdprPlant._fmu_state_to_bytes(state)
+
+    def run():
+        out = []
+        for k in range(10, 110):
+            plant.set_real([vr(plant, "zeta[2]")], [1.5 + 0.01 * k])
+            assert plant.do_step(k * 1e-3, 1e-3)
+            out.append([get(plant, n) for n in ("x[1]", "x[2]", "x[3]", "q[2]", "tau[3]")])
+        return out
+
+    first = run()
+    plant._set_fmu_state(state)
+    second = run()
+    plant._set_fmu_state(CdprPlant._fmu_state_from_bytes(blob))
+    third = run()
+    assert first == second == third
+
+
+# --- reference -----------------------------------------------------------------------------
+@pytest.mark.parametrize("model", range(4))
+def test_reference_outputs_at_start(model):
+    ref = make(CdprReference, model=model)
+    ref.exit_initialization_mode()
+    x = [get(ref, f"x_rg[{i}]") for i in (1, 2, 3)]
+    assert x == pytest.approx([1.0, -1.0, 0.25], abs=1e-15)
+    tau = [get(ref, f"tau_rg[{i}]") for i in (1, 2, 3)]
+    assert tau == pytest.approx([133.73, 34.22, 68.44], abs=0.01)
+    q = [get(ref, f"q_ref[{i}]") for i in (1, 2, 3)]
+    if model == ref_physics.RIGID:
+        assert q == [0.0, 0.0, 0.0]
+    else:  # every elastic model winds in the static elongation at rest
+        assert all(v > 0.0 for v in q)
+    for k in range(100):
+        assert ref.do_step(k * 1e-3, 1e-3)
+
+
+def test_reference_reports_a_negative_tension_with_the_time():
+    ref = make(CdprReference, model=1, R_helix=0.95, cond_max=1e9)
+    ref.exit_initialization_mode()
+    failed_at = None
+    for k in range(15000):
+        if not ref.do_step(k * 1e-3, 1e-3):
+            failed_at = k
+            break
+    assert failed_at is not None
+    text = [m for s, m in messages(ref) if s == "error"][-1]
+    assert "tau_rg[" in text and "below tau_min" in text and f"t = {(failed_at + 1) * 1e-3:.6g} s" in text
+
+
+def test_reference_reports_a_singular_start():
+    ref = make(CdprReference, R_helix=0.0, p_t=0.0, beta0=0.0, beta1=0.0, beta2=3.5)
+    with pytest.raises(ref_physics.ReferenceModelError, match="singular or ill-conditioned"):
+        ref.exit_initialization_mode()
+
+
+def test_reference_refuses_an_unknown_model():
+    ref = make(CdprReference, model=7)
+    with pytest.raises(FmuInputError, match=r"model = 7 is out of range \[0, 3\]"):
+        ref.exit_initialization_mode()
+
+
+def test_reference_predictor_state_is_saved():
+    ref = make(CdprReference, model=2)
+    ref.exit_initialization_mode()
+    for k in range(50):
+        ref.do_step(k * 1e-3, 1e-3)
+    state = CdprReference._fmu_state_from_bytes(CdprReference._fmu_state_to_bytes(ref._get_fmu_state()))
+    runs = []
+    for _ in range(2):
+        ref._set_fmu_state(state)
+        out = []
+        for k in range(50, 150):
+            ref.do_step(k * 1e-3, 1e-3)
+            out.append([get(ref, f"x_model[{i}]") for i in (1, 2, 3)] + [get(ref, "q_ref[1]")])
+        runs.append(out)
+    assert runs[0] == runs[1]
+
+
+# --- PID -----------------------------------------------------------------------------------
+def test_pid_output_has_direct_feedthrough_and_integrates():
+    pid = make(CdprPid)
+    setn(pid, {"Kp[1]": 2.0, "Ki[1]": 0.5, "Kd[1]": 0.1})
+    pid.exit_initialization_mode()
+    setn(pid, {"q_ref[1]": 0.3, "q_m[1]": 0.1, "qd_ref[1]": 0.2, "qd_m[1]": 0.0, "zeta_ff[1]": 6.0})
+    assert get(pid, "zeta_m[1]") == pytest.approx(6.0 + 2.0 * 0.2 + 0.1 * 0.2)  # no step yet
+    assert pid.do_step(0.0, 0.01)
+    assert get(pid, "zeta_m[1]") == pytest.approx(6.0 + 0.4 + 0.02 + 0.5 * 0.2 * 0.01)
+
+
+def test_pid_torque_limit_with_anti_windup():
+    pid = make(CdprPid, limit_torque=True)
+    setn(pid, {"zeta_max[1]": 1.0})
+    pid.exit_initialization_mode()
+    setn(pid, {"q_ref[1]": 10.0})
+    for k in range(100):
+        pid.do_step(k * 0.01, 0.01)
+    assert get(pid, "zeta_m[1]") == 1.0
+    setn(pid, {"q_ref[1]": 0.0})
+    # The integral stayed at 0 while saturated, so the torque drops at once to 0.
+    assert get(pid, "zeta_m[1]") == 0.0
+
+
+def test_pid_state_includes_the_integral():
+    pid = make(CdprPid)
+    pid.exit_initialization_mode()
+    setn(pid, {"q_ref[2]": 0.01})
+    for k in range(10):
+        pid.do_step(k * 1e-3, 1e-3)
+    state = pid._get_fmu_state()
+    after = []
+    for _ in range(2):
+        pid._set_fmu_state(state)
+        for k in range(10, 110):
+            pid.do_step(k * 1e-3, 1e-3)
+        after.append(get(pid, "zeta_m[2]"))
+    assert after[0] == after[1]
+    assert after[0] != pytest.approx(3.0 * 0.01)  # the integral did contribute
