@@ -1,6 +1,7 @@
 """Compliance checks of any FMI 2.0 co-simulation FMU: fmpy's validator plus our house rules."""
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -19,6 +20,8 @@ def check_fmu(path) -> list[str]:
     label = path.name
     if not path.exists():
         return [f"{label}: file does not exist"]
+    if path.is_file() and not zipfile.is_zipfile(path):
+        return [f"{label}: not an FMU (the file is not a ZIP archive)"]
     problems = [f"{label}: {p}" for p in validate_fmu(str(path))]
     try:
         md = read_model_description(str(path))

@@ -1,0 +1,294 @@
+"""Tier 3: the built FMUs, through fmpy's FMU2Slave and fmpy's own simulate_fmu."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from ctypes import byref
+
+import numpy as np
+import pytest
+from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.validation import validate_fmu
+
+from components.physics import params, plant as plant_physics
+from orchestrator.compliance import check_fmu
+
+NAMES = ("CdprReference", "CdprPid", "CdprPlant")
+
+
+class Raw:
+    """One FMU instance driven through fmpy's FMU2Slave, with its log collected."""
+
+    _dirs: dict = {}
+
+    def __init__(self, path, name):
+        self.md = read_model_description(str(path))
+        if str(path) not in Raw._dirs:
+            Raw._dirs[str(path)] = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log = []
+        self.cb = fmi2CallbackFunctions()
+        self.cb.logger = fmi2CallbackLoggerTYPE(
+            lambda env, inst, status, cat, msg: self.log.append((status, msg.decode())))
+        self.cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(byref(self.cb))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=Raw._dirs[str(path)],
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self.cb, loggingOn=True)
+
+    def init(self, **values):
+        self.fmu.setupExperiment(startTime=0.0)
+        self.set(values)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        return self
+
+    def set(self, values):
+        for name, value in values.items():
+            var = next(v for v in self.md.modelVariables if v.name == name)
+            if var.type == "Integer":
+                self.fmu.setInteger([var.valueReference], [value])
+            elif var.type == "Boolean":
+                self.fmu.setBoolean([var.valueReference], [value])
+            else:
+                self.fmu.setReal([var.valueReference], [value])
+
+    def get(self, *names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def vec(name):
+    return [f"{name}[{i}]" for i in (1, 2, 3)]
+
+
+@pytest.fixture(scope="module")
+def paths(fmu_dir):
+    return {n: fmu_dir / f"{n}.fmu" for n in NAMES}
+
+
+# --- compliance ----------------------------------------------------------------------------
+@pytest.mark.parametrize("name", NAMES)
+def test_validate_fmu_reports_no_problem(paths, name):
+    assert validate_fmu(str(paths[name])) == []
+    assert check_fmu(paths[name]) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_model_description_declares_units_bounds_and_experiment(paths, name):
+    md = read_model_description(str(paths[name]))
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in units, v.name
+    assert md.defaultExperiment.startTime == "0.0"
+    assert float(md.defaultExperiment.stopTime) == 15.0
+    assert float(md.defaultExperiment.stepSize) == 1e-3
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    by_name = {v.name: v for v in md.modelVariables}
+    if "m" in by_name:
+        assert float(by_name["m"].min) > 0.0
+        assert float(by_name["r[1]"].min) > 0.0
+    if name == "CdprReference":
+        assert (by_name["model"].min, by_name["model"].max) == ("0", "3")
+
+
+def test_check_reports_a_broken_fmu(tmp_path):
+    bad = tmp_path / "broken.fmu"
+    bad.write_bytes(b"not a zip file")
+    assert check_fmu(bad)
+    assert check_fmu(tmp_path / "missing.fmu") == ["missing.fmu: file does not exist"]
+
+
+# --- life cycle ----------------------------------------------------------------------------
+@pytest.mark.parametrize("name", NAMES)
+def test_lifecycle_100_steps(paths, name):
+    fmu = Raw(paths[name], f"{name}_life").init()
+    for k in range(100):
+        fmu.fmu.doStep(k * 1e-3, 1e-3)
+    out = fmu.get(*[u.variable.name for u in fmu.md.outputs])
+    assert np.all(np.isfinite(out))
+    fmu.close()
+
+
+def _closed_loop(fmus, n, h=1e-3, tag=""):
+    """The CDPR loop written out by hand over raw FMU calls (Gauss-Seidel at each point)."""
+    ref, pid, plant = fmus
+    ref.init(model=1)
+    q0 = ref.get(*vec("q_ref"))
+    pid.init()
+    plant.init(**dict(zip(vec("q_init"), q0)), **dict(zip(vec("l0"), ref.get(*vec("l0")))))
+    rows = []
+    for k in range(n):
+        pid.fmu.setReal([pid.vr[v] for v in vec("q_ref") + vec("qd_ref") + vec("zeta_ff")],
+                        ref.get(*vec("q_ref"), *vec("qd_ref"), *vec("zeta_rg")))
+        pid.fmu.setReal([pid.vr[v] for v in vec("q_m") + vec("qd_m")], plant.get(*vec("q"), *vec("qd")))
+        plant.fmu.setReal([plant.vr[v] for v in vec("zeta")], pid.get(*vec("zeta_m")))
+        for f in fmus:
+            f.fmu.doStep(k * h, h)
+        rows.append(plant.get(*vec("x"), *vec("q")))
+    return np.array(rows)
+
+
+def test_two_instances_of_each_fmu_in_one_process(paths):
+    first = [Raw(paths[n], f"{n}_a") for n in NAMES]
+    second = [Raw(paths[n], f"{n}_b") for n in NAMES]
+    a = _closed_loop(first, 100)
+    b = _closed_loop(second, 100)
+    np.testing.assert_array_equal(a, b)  # independent instances, same answer
+    assert np.ptp(a[:, 2]) > 0.0  # and the loop actually moved
+    for f in first + second:
+        f.close()
+
+
+def test_reset_repeats_bit_for_bit(paths):
+    fmus = [Raw(paths[n], f"{n}_reset") for n in NAMES]
+    a = _closed_loop(fmus, 100)
+    for f in fmus:
+        f.fmu.reset()
+    b = _closed_loop(fmus, 100)
+    np.testing.assert_array_equal(a, b)
+    for f in fmus:
+        f.close()
+
+
+def test_variable_step_sizes_match_the_physics(paths, robot):
+    plant = Raw(paths["CdprPlant"], "plant_var").init()
+    torques = [6.0, 1.7, 3.4]
+    plant.set(dict(zip(vec("zeta"), torques)))
+    y = plant_physics.rest_state(np.zeros(3), robot)
+    u = np.concatenate([torques, np.zeros(3)])
+    t = 0.0
+    for h in (1e-3, 2.5e-3, 4e-4, 1e-3, 7.3e-3, 1e-5, 3e-3):
+        plant.fmu.doStep(t, h)
+        y = plant_physics.integrate(plant_physics.plant_rhs, t, y, h, u, robot, 1e-3)
+        t += h
+        np.testing.assert_allclose(plant.get(*vec("x"), *vec("q")), np.r_[y[0:3], y[6:9]],
+                                   rtol=0, atol=1e-13)
+    plant.close()
+
+
+@pytest.mark.parametrize("name, values", [("CdprPlant", {"zeta[1]": 6.0}),
+                                          ("CdprPid", {"q_ref[1]": 0.01}),
+                                          ("CdprReference", {})])
+def test_get_set_and_serialized_state_are_bit_identical(paths, name, values):
+    init = {"model": 2} if name == "CdprReference" else {}
+    fmu = Raw(paths[name], f"{name}_state").init(**init)
+    fmu.set(values)
+    outputs = [u.variable.name for u in fmu.md.outputs]
+    for k in range(20):
+        fmu.fmu.doStep(k * 1e-3, 1e-3)
+    state = fmu.fmu.getFMUstate()
+    blob = fmu.fmu.serializeFMUstate(state)
+
+    def run():
+        rows = []
+        for k in range(20, 120):
+            fmu.fmu.doStep(k * 1e-3, 1e-3)
+            rows.append(fmu.get(*outputs))
+        return rows
+
+    first = run()
+    fmu.fmu.setFMUstate(state)
+    second = run()
+    fmu.fmu.setFMUstate(fmu.fmu.deSerializeFMUstate(blob))
+    third = run()
+    assert first == second == third
+    fmu.fmu.freeFMUstate(state)
+    fmu.close()
+
+
+# --- bad input -----------------------------------------------------------------------------
+def _status(exc_info):
+    return exc_info.value.args[0]
+
+
+def test_bad_input_gives_discard_and_a_named_message(paths):
+    plant = Raw(paths["CdprPlant"], "plant_bad").init()
+    plant.fmu.setReal([plant.vr["zeta[3]"]], [float("nan")])
+    with pytest.raises(FMICallException, match=r"status 2 \(discard\)"):
+        plant.fmu.doStep(0.0, 1e-3)
+    assert any(s == 3 and "zeta[3]" in m and "nan" in m for s, m in plant.log)
+    plant.fmu.setReal([plant.vr["zeta[3]"]], [3.4])
+    for t, h, text in ((0.0, 0.0, "step size 0.0"), (0.0, -1.0, "step size -1.0"),
+                       (0.25, 1e-3, "does not match")):
+        plant.log.clear()
+        with pytest.raises(FMICallException, match="discard"):
+            plant.fmu.doStep(t, h)
+        assert any(text in m for _, m in plant.log)
+    plant.fmu.doStep(0.0, 1e-3)  # still alive and usable
+    plant.close()
+
+
+@pytest.mark.parametrize("values, text", [({"m": -2.0}, "m = -2.0"), ({"r[3]": 0.0}, "r[3] = 0.0"),
+                                          ({"b[2,1]": 0.0, "b[2,2]": 0.0, "b[3,1]": -2.0, "b[3,2]": 2.0},
+                                           "collinear")])
+def test_bad_parameter_fails_initialization_and_names_it(paths, values, text):
+    plant = Raw(paths["CdprPlant"], "plant_badparam")
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+        plant.init(**values)
+    assert any(s >= 3 and text in m for s, m in plant.log)
+    plant.fmu.freeInstance()
+
+
+def test_leaving_the_workspace_is_refused(paths):
+    plant = Raw(paths["CdprPlant"], "plant_fly").init()
+    plant.set({"f_ext[3]": 5000.0})
+    with pytest.raises(FMICallException, match="discard"):
+        for k in range(5000):
+            plant.fmu.doStep(k * 1e-3, 1e-3)
+    assert any("left the region below the exit points" in m for _, m in plant.log)
+    plant.close()
+
+
+# --- a second master: fmpy.simulate_fmu ------------------------------------------------------
+def test_fmpy_simulate_fmu_matches_direct_stepping(paths):
+    res = simulate_fmu(str(paths["CdprReference"]), start_time=0.0, stop_time=0.5, step_size=1e-3,
+                       start_values={"model": 2}, output=vec("q_ref") + vec("x_model"),
+                       output_interval=1e-3)
+    ref = Raw(paths["CdprReference"], "ref_direct").init(model=2)
+    rows = [ref.get(*vec("q_ref"), *vec("x_model"))]
+    for k in range(500):
+        ref.fmu.doStep(k * 1e-3, 1e-3)
+        rows.append(ref.get(*vec("q_ref"), *vec("x_model")))
+    ref.close()
+    ours = np.array(rows)
+    theirs = np.column_stack([res[n] for n in vec("q_ref") + vec("x_model")])
+    assert theirs.shape == ours.shape
+    np.testing.assert_allclose(theirs, ours, rtol=0, atol=1e-12)
+
+
+def test_fmus_run_with_nothing_from_this_repository_importable(paths, tmp_path):
+    """The FMU carries its physics: hide the repo's packages and run the plant."""
+    script = textwrap.dedent(f"""
+        import importlib.abc, sys
+        class Hide(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name.split('.')[0] in ('components', 'orchestrator'):
+                    from importlib.machinery import PathFinder
+                    spec = PathFinder.find_spec(name, path or [p for p in sys.path if 'resources' in p])
+                    if spec is None or 'resources' not in (spec.origin or ''):
+                        raise ImportError('hidden: ' + name)
+                    return spec
+                return None
+        sys.meta_path.insert(0, Hide())
+        from fmpy import simulate_fmu
+        r = simulate_fmu({str(paths['CdprPlant'])!r}, stop_time=0.01, step_size=1e-3)
+        import components
+        assert 'resources' in components.__file__, components.__file__
+        print('ok', len(r), components.__file__)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("ok 11")
