@@ -43,5 +43,7 @@ class FmuError(CosimError):
         self.instance, self.call, self.time = instance, call, time
         self.messages = list(messages)
         where = f" at t = {time:.6g} s" if time is not None else ""
-        logged = f": {' | '.join(self.messages)}" if self.messages else ""
+        # The message carries the FMU's own error lines; warnings stay in ``messages``.
+        errors = [m for m in self.messages if m.startswith(("[ERROR]", "[FATAL]", "[DISCARD]"))]
+        logged = f": {' | '.join(errors[-3:])}" if errors else ""
         super().__init__(f"FMU instance '{instance}': {call} failed{where} ({detail}){logged}")

@@ -94,7 +94,10 @@ class Execution:
             path = str(self.system.fmus[inst])
             if path not in self._files:
                 self._files[path] = FmuFile(path)
-            self.slaves[inst] = SlaveAdapter(inst, self._files[path])
+            try:
+                self.slaves[inst] = SlaveAdapter(inst, self._files[path])
+            except Exception as exc:  # fmpy raises a bare Exception for a missing binary
+                raise CosimError(f"FMU '{path}' for instance '{inst}' cannot be loaded: {exc}") from exc
         check_system(self.system, {k: s.fmu.variables for k, s in self.slaves.items()})
 
     def _initialize(self, outcome: Outcome) -> None:

@@ -13,7 +13,7 @@ from .execution import Execution
 from .observers import CsvRecorder, ProgressObserver
 from .results import Results, error_metrics
 from .scenario import Scenario, fmu_parameters, recorded_variables
-from .system import DEFAULT_ORDER, System
+from .system import DEFAULT_ORDER, System, check_system
 
 logger = logging.getLogger(__name__)
 
@@ -49,12 +49,14 @@ def prepare(scenario: Scenario, fmu_dir, out_csv, progress: bool = True):
     """Build the :class:`Execution` of a scenario (nothing runs yet)."""
     fmus = resolve_fmus(scenario, fmu_dir)
     variables_of = _variables_of(fmus)
+    system = System(fmus=fmus)
+    check_system(system, variables_of)  # every role and connection mismatch, before anything runs
     parameters = fmu_parameters(scenario, variables_of)
     recorded = recorded_variables(scenario, variables_of)
     recorder = CsvRecorder(out_csv, recorded)
     observers = [recorder] + ([ProgressObserver(scenario.name)] if progress else [])
     sim = scenario.simulation
-    return Execution(System(fmus=fmus), ALGORITHMS[sim.algorithm](), sim.start_time,
+    return Execution(system, ALGORITHMS[sim.algorithm](), sim.start_time,
                      sim.stop_time, sim.step_size, parameters, observers, recorder.watched())
 
 

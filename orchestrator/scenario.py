@@ -67,6 +67,7 @@ class Controller:
     kp: tuple = (3.0, 3.0, 3.0)
     ki: tuple = (1.5, 1.5, 1.5)
     kd: tuple = (1.5, 1.5, 1.5)
+    gains_given: bool = False  # the scenario set kp, ki or kd itself
 
 
 @dataclass(frozen=True)
@@ -205,7 +206,8 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     if model not in REFERENCE_MODELS:
         _fail(src, "[controller] reference_model",
               f"'{model}' is not allowed; allowed values: {', '.join(REFERENCE_MODELS)}")
-    controller = Controller(reference_model=model, **{k: v for k, v in ctrl.items() if k != "reference_model"})
+    gains = {k: v for k, v in ctrl.items() if k != "reference_model"}
+    controller = Controller(reference_model=model, gains_given=bool(gains), **gains)
 
     sim = typed["simulation"]
     algorithm = sim.get("algorithm", "gauss-seidel")
@@ -296,11 +298,13 @@ def fmu_parameters(scenario: Scenario, variables_of: dict) -> dict:
     out = {inst: {} for inst in ROLE_NAMES}
     c = scenario.controller
     out["reference"]["model"] = REFERENCE_MODELS.index(c.reference_model)
+    # The gains go to the PID and to the reference FMU's copy of it (its predictor). A
+    # replacement FMU without gain parameters is fine unless the scenario set gains itself.
     for prefix, gains in (("Kp", c.kp), ("Ki", c.ki), ("Kd", c.kd)):
         for i, g in enumerate(gains, start=1):
-            out["pid"][f"{prefix}[{i}]"] = g
-            if f"{prefix}[{i}]" in variables_of.get("reference", {}):
-                out["reference"][f"{prefix}[{i}]"] = g
+            for inst in ("pid", "reference"):
+                if f"{prefix}[{i}]" in variables_of.get(inst, {}) or (inst == "pid" and c.gains_given):
+                    out[inst][f"{prefix}[{i}]"] = g
 
     robot_hits = set()
     for name, value in scenario.robot.items():

@@ -1,0 +1,341 @@
+"""Tier 4: the orchestrator with the real FMUs; scenarios, errors, the CLI."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from components.physics import params, pid, plant, reference
+from orchestrator.errors import InterfaceError, ScenarioError
+from orchestrator.results import Results
+from orchestrator.runner import prepare, run_scenario
+from orchestrator.scenario import Scenario, load_scenario, parse_scenario
+from orchestrator.reproduce import paper_scenario_dir
+
+REPO = Path(__file__).resolve().parents[1]
+GAINS = params.PAPER_GAINS
+MODEL_GAINS = {"rigid": GAINS["rigid"], "elasto_static": GAINS["elasto_static"],
+               "elasto_dynamic": GAINS["elasto_dynamic"],
+               "elasto_dynamic_open_loop": GAINS["elasto_dynamic"]}
+
+
+def scenario(model="elasto_static", stop=2.0, h=1e-3, algorithm="gauss-seidel", record=(), **extra):
+    kp, ki, kd = MODEL_GAINS[model]
+    data = {"controller": {"reference_model": model, "kp": kp, "ki": ki, "kd": kd},
+            "simulation": {"stop_time": stop, "step_size": h, "algorithm": algorithm,
+                           "record": list(record)}}
+    data.update(extra)
+    return parse_scenario(data, source=f"<{model}>")
+
+
+def run(tmp_path, scen, fmu_dir, name="run"):
+    summary = run_scenario(scen, tmp_path / name, fmu_dir, progress=False)
+    return summary, Results.from_csv(summary["results_csv"])
+
+
+def in_process(model_name, robot, helix, stop, h, delayed=False):
+    """The co-simulation written out in one loop over the physics functions.
+
+    The PID sees the reference and the plant at t_k and its torque is held over the step
+    (Gauss-Seidel); with ``delayed`` it sees them at t_(k-1), as under Jacobi coupling.
+    """
+    model = reference.REFERENCE_MODELS.index(model_name)
+    kp, ki, kd = MODEL_GAINS[model_name]
+    g = params.PidGains(kp=kp, ki=ki, kd=kd)
+    rp = reference.ReferenceParams(robot=robot, helix=helix, gains=g)
+    z = reference.initial_model_state(model, rp)
+    integral = np.zeros(3)
+    ff = reference.feed_forward(0.0, rp)
+    q_ref, qd_ref, _ = reference.reference_outputs(model, ff, z, robot)
+    y = plant.rest_state(q_ref, robot)
+    seen = (q_ref - y[plant.Q], qd_ref - y[plant.QD], ff.zeta)
+    n = int(round(stop / h))
+    x = np.empty((n + 1, 3))
+    x[0] = y[plant.X]
+    for k in range(n):
+        t = k * h
+        ff = reference.feed_forward(t, rp)
+        q_ref, qd_ref, _ = reference.reference_outputs(model, ff, z, robot)
+        now = (q_ref - y[plant.Q], qd_ref - y[plant.QD], ff.zeta)
+        e, e_rate, zeta_ff = seen if (delayed and k > 0) else now
+        zeta = pid.pid_output(e, e_rate, integral, zeta_ff, g)
+        integral = pid.pid_integrate(*now[:2], integral, now[2], g, h)
+        seen = now
+        z = reference.step_model_state(model, t, z, h, rp)
+        y = plant.integrate(plant.plant_rhs, t, y, h, np.r_[zeta, np.zeros(3)], robot, 1e-3)
+        x[k + 1] = y[plant.X]
+    return x
+
+
+@pytest.mark.parametrize("model", reference.REFERENCE_MODELS)
+def test_gauss_seidel_master_matches_the_in_process_loop(tmp_path, fmu_dir, robot, helix, model):
+    _, res = run(tmp_path, scenario(model, stop=2.0), fmu_dir)
+    expected = in_process(model, robot, helix, 2.0, 1e-3)
+    assert np.max(np.abs(res.vector("plant", "x") - expected)) < 1e-9
+
+
+def test_jacobi_adds_a_one_step_delay(tmp_path, fmu_dir, robot, helix):
+    record = [f"plant.zeta[{i}]" for i in (1, 2, 3)]
+    _, jac = run(tmp_path, scenario("elasto_static", stop=1.0, algorithm="jacobi", record=record),
+                 fmu_dir, "jacobi")
+    _, gs = run(tmp_path, scenario("elasto_static", stop=1.0, record=record), fmu_dir, "gs")
+    delayed = in_process("elasto_static", robot, helix, 1.0, 1e-3, delayed=True)
+    prompt = in_process("elasto_static", robot, helix, 1.0, 1e-3, delayed=False)
+    assert np.max(np.abs(jac.vector("plant", "x") - delayed)) < 1e-9
+    assert np.max(np.abs(gs.vector("plant", "x") - prompt)) < 1e-9
+    assert np.max(np.abs(delayed - prompt)) > 1e-7  # the two orders really differ
+    # Row k + 1 is recorded after step k. Under Jacobi the torque the plant stepped on is the
+    # PID output read one row earlier; under Gauss-Seidel it is a fresher one.
+    np.testing.assert_array_equal(jac.vector("plant", "zeta")[1:], jac.vector("pid", "zeta_m")[:-1])
+    assert np.max(np.abs(gs.vector("plant", "zeta")[1:] - gs.vector("pid", "zeta_m")[:-1])) > 1e-6
+
+
+def test_jacobi_delay_destabilises_the_rigid_gains_at_1_ms(tmp_path, fmu_dir):
+    """Kd h / J = 1.5 N.m.s/rad * 1 ms / 1e-3 kg.m2: stable with the torque of t_k, not with
+    the one-step-old torque that Jacobi coupling gives. The physics, not the master, refuses."""
+    summary, _ = run(tmp_path, scenario("rigid", stop=1.0, algorithm="jacobi"), fmu_dir)
+    assert summary["status"] == "failed"
+    assert "left the region below the exit points" in summary["error"]["message"]
+    assert summary["time_reached_s"] < 0.5
+    gs, _ = run(tmp_path, scenario("rigid", stop=1.0), fmu_dir, "gs")
+    assert gs["status"] == "completed"
+
+
+def test_halving_the_step_moves_the_result_less_each_time(tmp_path, fmu_dir):
+    runs = {h: run(tmp_path, scenario("elasto_static", stop=15.0, h=h), fmu_dir, f"h{h}")
+            for h in (2e-3, 1e-3, 5e-4)}
+    t_common = np.arange(0, 7501) * 2e-3
+    xs = {h: r[1].vector("plant", "x")[::int(round(2e-3 / h))] for h, r in runs.items()}
+    assert all(len(x) == len(t_common) for x in xs.values())
+    d1 = np.max(np.abs(xs[2e-3] - xs[1e-3]))
+    d2 = np.max(np.abs(xs[1e-3] - xs[5e-4]))
+    assert d2 < d1, (d1, d2)
+    rms = {h: r[0]["metrics"]["rms_norm_mm"] for h, r in runs.items()}
+    assert abs(rms[1e-3] - rms[5e-4]) < abs(rms[2e-3] - rms[1e-3])
+
+
+def test_fmus_are_extracted_once_and_cleaned_up(tmp_path, fmu_dir):
+    execution = prepare(scenario("rigid", stop=0.01), fmu_dir, tmp_path / "r.csv", progress=False)
+    outcome = execution.run()
+    assert outcome.status == "completed"
+    assert len(execution._files) == 3
+    assert all(not Path(f._tmp).exists() for f in execution._files.values())
+
+
+def test_two_instances_of_one_fmu_in_a_run(tmp_path, fmu_dir):
+    """A system where the plant FMU is loaded twice: once as the plant, once as an observer copy."""
+    from orchestrator.algorithms import GaussSeidel
+    from orchestrator.execution import Execution
+    from orchestrator.observers import CsvRecorder
+    from orchestrator.system import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS, Connection, System
+    fmus = {"reference": fmu_dir / "CdprReference.fmu", "pid": fmu_dir / "CdprPid.fmu",
+            "plant": fmu_dir / "CdprPlant.fmu", "twin": fmu_dir / "CdprPlant.fmu"}
+    twin_in = tuple(Connection("pid", f"zeta_m[{i}]", "twin", f"zeta[{i}]") for i in (1, 2, 3))
+    twin_init = tuple(dataclasses.replace(c, target="twin") for c in DEFAULT_INIT_COUPLINGS)
+    system = System(fmus={k: str(v) for k, v in fmus.items()},
+                    connections=DEFAULT_CONNECTIONS + twin_in,
+                    init_couplings=DEFAULT_INIT_COUPLINGS + twin_init,
+                    order=("reference", "pid", "plant", "twin"),
+                    roles={"reference": "reference", "pid": "pid", "plant": "plant", "twin": "plant"})
+    rec = CsvRecorder(tmp_path / "twin.csv", [("plant", "x[3]"), ("twin", "x[3]")])
+    out = Execution(system, GaussSeidel(), 0.0, 0.5, 1e-3, {}, [rec], rec.watched()).run()
+    assert out.status == "completed"
+    res = Results.from_csv(tmp_path / "twin.csv")
+    np.testing.assert_array_equal(res["plant.x[3]"], res["twin.x[3]"])
+
+
+# --- the paper scenarios -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory, fmu_dir):
+    from orchestrator.reproduce import reproduce
+    out = tmp_path_factory.mktemp("reproduce")
+    return out, reproduce(out, fmu_dir, jobs=2)
+
+
+def test_paper_scenarios_land_in_the_bands(reproduced):
+    _, summary = reproduced
+    r = summary["results"]
+    assert all(v["status"] == "completed" for v in r.values())
+    assert 6.5 <= r["rigid"]["rms_norm_mm"] <= 10.5
+    assert 0.9 <= r["elasto_static"]["rms_norm_mm"] <= 2.2
+    assert r["elasto_dynamic"]["rms_norm_mm"] < r["elasto_static"]["rms_norm_mm"]
+    for v in r.values():
+        assert v["samples"] == 15001  # every communication point from 0 to 15 s
+
+
+def test_reproduce_writes_summary_table_and_figures(reproduced):
+    out, summary = reproduced
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert set(on_disk["results"]) == {"rigid", "elasto_static", "elasto_dynamic",
+                                       "elasto_dynamic_open_loop"}
+    for entry in on_disk["results"].values():
+        assert {"rms_norm_mm", "rms_z_mm", "max_norm_mm"} <= set(entry)
+    assert on_disk["paper"]["rigid"]["rms_norm_mm"] == 8.27
+    assert on_disk["step_size_s"] == 1e-3 and on_disk["wall_time_s"] > 0
+    table = (out / "table.md").read_text()
+    assert f"{on_disk['results']['rigid']['rms_norm_mm']:.2f}" in table and "8.27" in table
+    for png in ("path_3d.png", "error_norm.png", "error_z.png", "rms_bars.png"):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_paper_results_match_the_golden_values(reproduced):
+    """Regression: the numbers this implementation produced when it was written."""
+    _, summary = reproduced
+    golden = json.loads((REPO / "tests" / "golden" / "paper_metrics.json").read_text())
+    for name, metrics in golden.items():
+        for key, value in metrics.items():
+            assert summary["results"][name][key] == pytest.approx(value, rel=1e-6), (name, key)
+
+
+def test_paper_scenario_files_carry_the_paper_gains():
+    for name, (kp, ki, kd) in MODEL_GAINS.items():
+        s = load_scenario(paper_scenario_dir() / f"{name}.toml")
+        assert s.controller.reference_model == name
+        assert (s.controller.kp, s.controller.ki, s.controller.kd) == ((kp,) * 3, (ki,) * 3, (kd,) * 3)
+
+
+# --- bad scenarios -----------------------------------------------------------------------------
+BAD = [
+    ("[scenario]\nnmae = 'x'\n", "unknown key 'nmae'"),
+    ("[simulaton]\nstep_size = 1e-3\n", "unknown key 'simulaton'"),
+    ("[simulation]\nstep_size = 'fast'\n", "[simulation] step_size: expected a number"),
+    ("[simulation]\nstep_size = -1e-3\n", "it must be > 0"),
+    ("[simulation]\nstop_time = 1.0005\n", "whole number of steps"),
+    ("[simulation]\nalgorithm = 'euler'\n", "allowed values: gauss-seidel, jacobi"),
+    ("[controller]\nreference_model = 'flexible'\n", "allowed values: rigid, elasto_static"),
+    ("[controller]\nkp = [1.0, 2.0]\n", "list of 3 numbers"),
+    ("[controller]\nkp = -1.0\n", "gains must be >= 0"),
+    ("[parameters.robot]\nm = 2.0\n", "unknown FMU instance 'robot'"),
+    ("[simulation]\nrecord = ['x[1]']\n", "must be \"instance.variable\""),
+    ("this is = not toml [", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD)
+def test_bad_scenarios_name_the_file_and_key(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(path) in str(err.value)
+    assert message in str(err.value)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ({"parameters": {"plant": {"mass": 2.0}}}, "FMU instance 'plant' has no variable 'mass'"),
+    ({"parameters": {"plant": {"m": "heavy"}}}, "is Real; got str"),
+    ({"parameters": {"plant": {"m": -2.0}}}, "-2.0 is below its minimum"),
+    ({"parameters": {"plant": {"x[1]": 2.0}}}, "only parameters and inputs can be set"),
+    ({"parameters": {"reference": {"model": 1.5}}}, "is Integer; got float"),
+    ({"robot": {"stiffness": 1.0}}, "[robot] stiffness: no FMU has a parameter"),
+    ({"simulation": {"record": ["plant.nothing"]}}, "has no variable 'nothing'"),
+])
+def test_bad_scenario_variables_are_reported_before_running(tmp_path, fmu_dir, extra, message):
+    data = {"simulation": {"stop_time": 0.01, **extra.pop("simulation", {})}, **extra}
+    with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        prepare(parse_scenario(data, source="s.toml"), fmu_dir, tmp_path / "r.csv", progress=False)
+
+
+def test_robot_table_sets_plant_and_reference(tmp_path, fmu_dir):
+    summary, res = run(tmp_path, scenario("rigid", stop=0.01, robot={"m": 25.0}), fmu_dir)
+    heavy = run(tmp_path, scenario("rigid", stop=0.01), fmu_dir, "light")[1]
+    assert res["plant.x[3]"][0] < heavy["plant.x[3]"][0]  # the heavier EE sags more
+    assert res["pid.zeta_m[1]"][0] > heavy["pid.zeta_m[1]"][0]  # and the feed-forward knows it
+
+
+def test_a_replacement_fmu_is_checked_against_its_role(tmp_path, fmu_dir):
+    scen = parse_scenario({"fmus": {"pid": str(fmu_dir / "CdprPlant.fmu")}}, source="swap.toml")
+    with pytest.raises(InterfaceError) as err:
+        prepare(scen, fmu_dir, tmp_path / "r.csv", progress=False)
+    msg = str(err.value)
+    assert len(err.value.problems) >= 15
+    for needed in ("q_ref[1]", "zeta_ff[3]", "zeta_m[2]"):
+        assert f"'{needed}'" in msg
+    assert msg.count("role 'pid'") >= 15  # every mismatch, not the first only
+
+
+@pytest.fixture(scope="module")
+def failing_plant(tmp_path_factory):
+    # Built in a child process: once an FMU has run in this one, 'pythonfmu' may be the copy
+    # that FMU carried (it is imported from the FMU's resources), which has no binaries.
+    out = tmp_path_factory.mktemp("failing")
+    src = out / "failing_plant.py"
+    shutil.copy(REPO / "tests" / "data" / "failing_plant.py", src)
+    proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(src), "-d", str(out)],
+                          capture_output=True, text=True, cwd=out)
+    assert proc.returncode == 0, proc.stderr
+    return out / "FailingPlant.fmu"
+
+
+def test_a_failing_fmu_stops_the_run_and_keeps_the_partial_csv(tmp_path, fmu_dir, failing_plant):
+    scen = scenario("rigid", stop=2.0, fmus={"plant": str(failing_plant)})
+    summary = run_scenario(scen, tmp_path / "fail", fmu_dir, progress=False)
+    assert summary["status"] == "failed"
+    err = summary["error"]
+    assert err["instance"] == "plant" and err["call"] == "fmi2DoStep"
+    assert err["time"] == pytest.approx(0.5)
+    assert "deliberate failure" in err["message"] and "t = 0.5 s" in err["message"]
+    on_disk = json.loads((tmp_path / "fail" / "summary.json").read_text())
+    assert on_disk["status"] == "failed" and on_disk["time_reached_s"] == pytest.approx(0.5)
+    res = Results.from_csv(tmp_path / "fail" / "results.csv")
+    assert len(res) == 501 and res.time[-1] == pytest.approx(0.5)
+
+
+# --- command line ------------------------------------------------------------------------------
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True,
+                          text=True, cwd=cwd or REPO, timeout=300)
+
+
+@pytest.mark.parametrize("command", [[], ["build"], ["run"], ["reproduce"], ["check"]])
+def test_every_command_has_help(command):
+    proc = cli(*command, "--help")
+    assert proc.returncode == 0 and "usage: cdpr-cosim" in proc.stdout
+
+
+def test_cli_errors_are_one_line_without_traceback(tmp_path, fmu_dir):
+    for args in (["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path)],
+                 ["run", str(paper_scenario_dir() / "rigid.toml"), "--out", str(tmp_path),
+                  "--fmus", str(tmp_path / "nowhere")]):
+        proc = cli(*args)
+        assert proc.returncode == 1
+        assert proc.stderr.startswith("error: ") and proc.stderr.count("\n") == 1
+        assert "Traceback" not in proc.stderr
+
+
+def test_cli_run_and_check(tmp_path, fmu_dir):
+    scen = tmp_path / "short.toml"
+    scen.write_text("[controller]\nreference_model = 'elasto_static'\n"
+                    "[simulation]\nstop_time = 0.1\n")
+    proc = cli("run", str(scen), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["steps"] == 100
+    assert len(Results.from_csv(tmp_path / "out" / "results.csv")) == 101
+    ok = cli("check", *[str(p) for p in sorted(fmu_dir.glob("*.fmu"))])
+    assert ok.returncode == 0 and "no problem found in 3 FMU(s)" in ok.stdout
+    bad = tmp_path / "bad.fmu"
+    bad.write_text("x")
+    proc = cli("check", str(bad))
+    assert proc.returncode == 1 and "bad.fmu: not an FMU" in proc.stdout
+
+
+def test_cli_failed_run_exits_non_zero_and_says_where(tmp_path, fmu_dir, failing_plant):
+    scen = tmp_path / "failing.toml"
+    scen.write_text(f"[fmus]\nplant = {str(failing_plant)!r}\n[simulation]\nstop_time = 1.0\n")
+    proc = cli("run", str(scen), "--out", str(tmp_path / "o"), "--fmus", str(fmu_dir), "--quiet")
+    assert proc.returncode == 1
+    assert "t = 0.5 s" in proc.stderr and "partial results in" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_scenario_dataclasses_are_frozen():
+    s = Scenario(name="x")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.name = "y"
