@@ -12,7 +12,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from components import __version__
-from components.fmi_support import FmuInputError, VariableTable, complete_model_description
+from components.fmi_support import FmuInputError, VariableTable, complete_model_description, guarded
 from components.physics import params as P
 from components.physics import pid as physics
 
@@ -30,6 +30,7 @@ class CdprPid(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.failure: str | None = None  # why this instance can no longer step
         t = self.table = VariableTable(self)
         self.q_ref = t.real("q_ref", 3, "input", "rad", "reference angle q_ref of winch {i}")
         self.qd_ref = t.real("qd_ref", 3, "input", "rad/s", "rate of the reference angle of winch {i}")
@@ -58,17 +59,26 @@ class CdprPid(Fmi2Slave):
     def to_xml(self, model_options=None):
         return complete_model_description(self.table, super().to_xml(model_options or {}))
 
+    @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
+    def get_real(self, vrs):
+        return self.table.get_reals(vrs)
+
+    @guarded(sticky=False)
     def set_real(self, vrs, values):
         self.table.set_reals(vrs, values)
         if self._gains is not None:
             self._publish()
 
+    @guarded()
     def _get_fmu_state(self):
         return self.table.snapshot({"integral": self._integral, "time": self._time,
-                                    "initialized": self._gains is not None})
+                                    "initialized": self._gains is not None,
+                                    "failure": self.failure})
 
+    @guarded()
     def _set_fmu_state(self, state):
         internal = self.table.restore(state)
+        self.failure = internal["failure"]
         self._integral = np.array(internal["integral"])
         self._time = float(internal["time"])
         self._gains = self._build_gains() if internal["initialized"] else None
@@ -84,20 +94,19 @@ class CdprPid(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return gains
 
+    @guarded(label="initialization")
     def exit_initialization_mode(self):
-        try:
-            self._gains = self._build_gains()
-        except FmuInputError as exc:
-            self.log(f"{self.instance_name}: initialization failed: {exc}", Fmi2Status.error)
-            raise
+        self.failure = None
+        self._gains = self._build_gains()
         self._integral[:] = 0.0
         self._publish()
 
     def _errors(self):
         return self.q_ref - self.q_m, self.qd_ref - self.qd_m
 
+    @guarded(False)
     def do_step(self, current_time, step_size):
-        problems = self.table.check_step(self._time, current_time, step_size)
+        problems = self.table.check_step(self._time, current_time, step_size, self.failure)
         if problems:
             self.log(f"{self.instance_name}: step at t = {current_time!r} s refused: "
                      + "; ".join(problems), Fmi2Status.error)

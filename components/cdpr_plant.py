@@ -13,7 +13,7 @@ from pythonfmu.enums import Fmi2Status
 
 from components import __version__
 from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
-                                    declare_robot_parameters, robot_from_arrays)
+                                    declare_robot_parameters, guarded, robot_from_arrays)
 from components.physics import params as P
 from components.physics import plant as physics
 from components.physics.geometry import GeometryError, cable_vectors
@@ -36,6 +36,7 @@ class CdprPlant(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.failure: str | None = None  # why this instance can no longer step
         t = self.table = VariableTable(self)
         self.zeta = t.real("zeta", 3, "input", "N.m",
                            "motor torque zeta_m of winch {i} (positive winds cable in)")
@@ -64,15 +65,24 @@ class CdprPlant(Fmi2Slave):
     def to_xml(self, model_options=None):
         return complete_model_description(self.table, super().to_xml(model_options or {}))
 
+    @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
+    def get_real(self, vrs):
+        return self.table.get_reals(vrs)
+
+    @guarded(sticky=False)
     def set_real(self, vrs, values):
         self.table.set_reals(vrs, values)
 
+    @guarded()
     def _get_fmu_state(self):
         return self.table.snapshot({"y": self._y, "time": self._time, "slack": self._slack,
-                                    "initialized": self._params is not None})
+                                    "initialized": self._params is not None,
+                                    "failure": self.failure})
 
+    @guarded()
     def _set_fmu_state(self, state):
         internal = self.table.restore(state)
+        self.failure = internal["failure"]
         self._y = np.array(internal["y"])
         self._time = float(internal["time"])
         self._slack = np.array(internal["slack"], dtype=bool)
@@ -90,24 +100,23 @@ class CdprPlant(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return params
 
+    @guarded(label="initialization")
     def exit_initialization_mode(self):
-        try:
-            self._params = self._build_params()
-            self._y = physics.rest_state(self.q_init.copy(), self._params, self.f_ext.copy())
-        except (FmuInputError, GeometryError) as exc:
-            self.log(f"{self.instance_name}: initialization failed: {exc}", Fmi2Status.error)
-            raise
+        self.failure = None
+        self._params = self._build_params()
+        self._y = physics.rest_state(self.q_init.copy(), self._params, self.f_ext.copy())
         self._publish()
 
+    @guarded(False)
     def do_step(self, current_time, step_size):
-        problems = self.table.check_step(self._time, current_time, step_size)
+        problems = self.table.check_step(self._time, current_time, step_size, self.failure)
         if problems:
             self.log(f"{self.instance_name}: step at t = {current_time!r} s refused: "
                      + "; ".join(problems), Fmi2Status.error)
             return False
         u = np.concatenate([self.zeta, self.f_ext])
-        y = physics.integrate(physics.plant_rhs, current_time, self._y, step_size, u,
-                              self._params, float(self.h_max))
+        y = physics.integrate_plant(current_time, self._y, step_size, u, self._params,
+                                    float(self.h_max))
         try:
             physics.check_state(y, self._params)
         except GeometryError as exc:

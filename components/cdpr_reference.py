@@ -19,7 +19,7 @@ from pythonfmu.enums import Fmi2Status
 
 from components import __version__
 from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
-                                    declare_robot_parameters, robot_from_arrays)
+                                    declare_robot_parameters, guarded, robot_from_arrays)
 from components.physics import params as P
 from components.physics import reference as physics
 from components.physics.geometry import GeometryError, cable_vectors
@@ -40,6 +40,7 @@ class CdprReference(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.failure: str | None = None  # why this instance can no longer step
         t = self.table = VariableTable(self)
         self.x_rg = t.real("x_rg", 3, "output", "m", "desired EE position x_rg, coordinate {axis}")
         self.v_rg = t.real("v_rg", 3, "output", "m/s", "desired EE velocity, coordinate {axis}")
@@ -86,23 +87,34 @@ class CdprReference(Fmi2Slave):
         self._z = np.zeros(0)
         self._time = 0.0
         self._params: physics.ReferenceParams | None = None
+        self._ff: physics.FeedForward | None = None  # feed-forward at self._time (derived)
 
     # --- FMI glue -------------------------------------------------------------------------
     def to_xml(self, model_options=None):
         return complete_model_description(self.table, super().to_xml(model_options or {}))
 
+    @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
+    def get_real(self, vrs):
+        return self.table.get_reals(vrs)
+
+    @guarded(sticky=False)
     def set_real(self, vrs, values):
         self.table.set_reals(vrs, values)
 
+    @guarded()
     def _get_fmu_state(self):
         return self.table.snapshot({"z": self._z, "time": self._time,
-                                    "initialized": self._params is not None})
+                                    "initialized": self._params is not None,
+                                    "failure": self.failure})
 
+    @guarded()
     def _set_fmu_state(self, state):
         internal = self.table.restore(state)
+        self.failure = internal["failure"]
         self._z = np.array(internal["z"])
         self._time = float(internal["time"])
         self._params = self._build_params() if internal["initialized"] else None
+        self._ff = None
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._time = float(start_time)
@@ -126,34 +138,35 @@ class CdprReference(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return params
 
+    @guarded(label="initialization")
     def exit_initialization_mode(self):
-        try:
-            self._params = self._build_params()
-            self._z = physics.initial_model_state(int(self.model[0]), self._params)
-            self._publish(self._time, self._z)
-        except (FmuInputError, GeometryError, physics.ReferenceModelError) as exc:
-            self.log(f"{self.instance_name}: initialization failed: {exc}", Fmi2Status.error)
-            raise
+        self.failure = None
+        self._params = self._build_params()
+        self._z = physics.initial_model_state(int(self.model[0]), self._params)
+        self._ff = self._publish(self._time, self._z)
 
+    @guarded(False)
     def do_step(self, current_time, step_size):
-        problems = self.table.check_step(self._time, current_time, step_size)
+        problems = self.table.check_step(self._time, current_time, step_size, self.failure)
         if problems:
             self.log(f"{self.instance_name}: step at t = {current_time!r} s refused: "
                      + "; ".join(problems), Fmi2Status.error)
             return False
         try:
             z = physics.step_model_state(int(self.model[0]), current_time, self._z, step_size,
-                                         self._params)
-            self._publish(current_time + step_size, z)
+                                         self._params, self._ff)
+            ff = self._publish(current_time + step_size, z)
         except (physics.ReferenceModelError, GeometryError) as exc:
             self.log(f"{self.instance_name}: step from t = {current_time!r} s refused: {exc}",
                      Fmi2Status.error)
             return False
         self._z = z
         self._time = current_time + step_size
+        self._ff = ff
         return True
 
-    def _publish(self, time, z):
+    def _publish(self, time, z) -> physics.FeedForward:
+        """Compute the outputs at ``time`` from state ``z``; nothing is written on failure."""
         p = self._params
         ff = physics.feed_forward(time, p)
         q_ref, qd_ref, x_model = physics.reference_outputs(int(self.model[0]), ff, z, p.robot)
@@ -163,3 +176,4 @@ class CdprReference(Fmi2Slave):
         self.x_rg[:], self.v_rg[:] = ff.x, ff.v
         self.zeta_rg[:], self.tau_rg[:] = ff.zeta, ff.tau
         self.q_ref[:], self.qd_ref[:], self.x_model[:] = q_ref, qd_ref, x_model
+        return ff

@@ -10,13 +10,17 @@ FMU state holds registered variables only. This module supplies what is missing:
   dependencies and ``InitialUnknowns`` to the XML that pythonfmu generates.
 
 Status codes: pythonfmu's binary maps a Python exception to ``fmi2Fatal`` and a ``do_step``
-that returns False to ``fmi2Discard``; it has no path to ``fmi2Error``. Bad input therefore
-gives ``fmi2Discard`` from ``fmi2DoStep`` (the state is left as it was) or ``fmi2Fatal``
-from ``fmi2ExitInitializationMode``, always with a log message that names the variable.
+that returns False to ``fmi2Discard``; it has no path to ``fmi2Error``. Worse, after a
+Python exception it releases the instance's Python objects twice, and the host process can
+crash later (seen with pythonfmu 0.7.0). So no exception may leave a slave method:
+:func:`guarded` turns one into an error-level log message. Bad input is logged at once, with
+the variable and the value, and the next ``fmi2DoStep`` returns ``fmi2Discard`` with the
+state left as it was.
 """
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
@@ -60,6 +64,30 @@ class FmuInputError(ValueError):
     """A value given to the FMU is not acceptable; the message names it."""
 
 
+def guarded(fallback=None, label=None, sticky=True):
+    """Decorate a slave method so that an exception becomes an error log, never a raise.
+
+    With ``sticky`` the failure is remembered in ``slave.failure`` and ``do_step`` refuses to
+    run from then on. ``fallback`` is returned instead (a callable is called with the
+    method's arguments); ``label`` names the operation in the message.
+    """
+    def decorate(method):
+        what = label or method.__name__
+
+        @functools.wraps(method)
+        def wrapper(self, *args):
+            try:
+                return method(self, *args)
+            except Exception as exc:  # noqa: BLE001 - nothing may reach pythonfmu's C side
+                message = f"{what} failed: {exc}"
+                if sticky:
+                    self.failure = message
+                self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+                return fallback(self, *args) if callable(fallback) else fallback
+        return wrapper
+    return decorate
+
+
 @dataclass
 class _Meta:
     unit: str | None
@@ -92,6 +120,7 @@ class VariableTable:
         self.by_vr: dict[int, tuple[str, str, tuple[int, ...]]] = {}
         self.invalid: dict[str, float] = {}
         self.feedthrough: dict[str, list[str]] = {}
+        self._real_getters: dict[int, object] = {}
 
     def real(self, name: str, shape: tuple[int, ...] | int, causality: str, unit: str,
              description: str, start=0.0, low: float | None = None, high: float | None = None,
@@ -119,6 +148,7 @@ class VariableTable:
             self._slave.register_variable(var)
             self.meta[full] = _Meta(unit, low, high, causality)
             self.by_vr[var.value_reference] = (full, name, idx)
+            self._real_getters[var.value_reference] = var.getter
         return arr
 
     def integer(self, name: str, description: str, start: int, low: int, high: int) -> np.ndarray:
@@ -142,6 +172,14 @@ class VariableTable:
         self._slave.register_variable(var)
         self.meta[name] = _Meta(None, None, None, "parameter")
         return arr
+
+    def get_reals(self, vrs) -> list[float]:
+        """Values of Real variables (what pythonfmu's get_real does, without its type checks)."""
+        try:
+            getters = self._real_getters
+            return [getters[vr]() for vr in vrs]
+        except KeyError as exc:
+            raise TypeError(f"value reference {exc.args[0]} is not a Real variable") from None
 
     # --- checks --------------------------------------------------------------------------
     def set_reals(self, vrs, values) -> None:
@@ -176,10 +214,12 @@ class VariableTable:
                     out.append(f"{name} = {int(arr[0])} is out of range [{meta.low}, {meta.high}]")
         return out
 
-    def check_step(self, internal_time: float, current_time: float, step: float) -> list[str]:
-        """Problems with an fmi2DoStep call: bad step size, wrong time, refused inputs."""
-        out = []
-        if not (math.isfinite(step) and step > 0.0):
+    def check_step(self, internal_time: float, current_time: float, step: float,
+                   failure: str | None = None) -> list[str]:
+        """Problems with an fmi2DoStep call: an earlier failure, bad step size, wrong time,
+        refused inputs."""
+        out = [failure] if failure else []
+        if not (step > 0.0 and math.isfinite(step)):
             out.append(f"communication step size {step!r} s must be > 0")
         tol = 1e-9 * max(1.0, abs(internal_time))
         if not (math.isfinite(current_time) and abs(current_time - internal_time) <= tol):

@@ -26,7 +26,11 @@ import numpy as np
 
 
 class _Bus:
-    """Value references to read and write per instance, resolved once at set-up."""
+    """Latest values of the outputs that connections and observers need, per instance.
+
+    Value references and buffers are resolved once at set-up; a read is one fmi2GetReal per
+    instance into a reused array, a write one fmi2SetReal per instance.
+    """
 
     def __init__(self, slaves, connections, watched):
         self.slaves = slaves
@@ -36,30 +40,55 @@ class _Bus:
         for inst, names in watched.items():
             reads[inst].extend(names)
         self.read_names = {k: list(dict.fromkeys(v)) for k, v in reads.items()}
-        self.read_vrs = {k: [slaves[k].variable(n).valueReference for n in v]
-                         for k, v in self.read_names.items()}
         self.position = {k: {n: i for i, n in enumerate(v)} for k, v in self.read_names.items()}
+        self.readers = {k: slaves[k].real_reader([slaves[k].variable(n).valueReference for n in v])
+                        for k, v in self.read_names.items()}
         self.values = {k: np.zeros(len(v)) for k, v in self.read_names.items()}
         self.inputs = {}
         for inst in slaves:
             incoming = [c for c in connections if c.target == inst]
-            self.inputs[inst] = (
-                [slaves[inst].variable(c.target_var).valueReference for c in incoming],
-                [(c.source, self.position[c.source][c.source_var]) for c in incoming],
-            )
+            if not incoming:
+                continue
+            groups = {}
+            for dst, c in enumerate(incoming):
+                groups.setdefault(c.source, ([], []))
+                groups[c.source][0].append(self.position[c.source][c.source_var])
+                groups[c.source][1].append(dst)
+            writer = slaves[inst].real_writer(
+                [slaves[inst].variable(c.target_var).valueReference for c in incoming])
+            self.inputs[inst] = (writer, np.zeros(len(incoming)),
+                                 [(src, np.array(a), np.array(b)) for src, (a, b) in groups.items()])
         self.feedthrough = {k: _has_feedthrough(slaves[k], self.read_names[k]) for k in slaves}
 
     def read(self, inst):
-        if self.read_vrs[inst]:
-            self.values[inst][:] = self.slaves[inst].get_real(self.read_vrs[inst])
+        if self.read_names[inst]:
+            self.values[inst] = self.readers[inst]()
 
     def write_inputs(self, inst):
-        vrs, sources = self.inputs[inst]
-        if vrs:
-            self.slaves[inst].set_real(vrs, [float(self.values[s][i]) for s, i in sources])
+        entry = self.inputs.get(inst)
+        if entry is not None:
+            writer, buf, groups = entry
+            for src, src_pos, dst_pos in groups:
+                buf[dst_pos] = self.values[src][src_pos]
+            writer(buf)
 
     def value(self, inst, name):
         return float(self.values[inst][self.position[inst][name]])
+
+    def gather(self, columns):
+        """Values of (instance, variable) pairs, in order, as one array."""
+        return np.concatenate([self.values[inst][pos] for inst, pos in columns])
+
+    def columns(self, variables):
+        """Pre-resolve (instance, variable) pairs for :meth:`gather` (consecutive runs grouped)."""
+        out = []
+        for inst, name in variables:
+            pos = self.position[inst][name]
+            if out and out[-1][0] == inst:
+                out[-1][1].append(pos)
+            else:
+                out.append((inst, [pos]))
+        return [(inst, np.array(pos)) for inst, pos in out]
 
 
 def _has_feedthrough(slave, names) -> bool:
@@ -122,6 +151,14 @@ class Algorithm(ABC):
     def value(self, inst: str, name: str) -> float:
         """Latest value of a watched or connected variable."""
         return self.bus.value(inst, name)
+
+    def columns(self, variables):
+        """Pre-resolved handle for :meth:`gather` of several (instance, variable) pairs."""
+        return self.bus.columns(variables)
+
+    def gather(self, columns) -> np.ndarray:
+        """Latest values of the pairs behind ``columns``, as one array."""
+        return self.bus.gather(columns)
 
 
 class GaussSeidel(Algorithm):

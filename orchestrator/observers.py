@@ -40,7 +40,8 @@ class CsvRecorder(Observer):
         self.variables = list(variables)
         self.flush_every = flush_every
         self._file = None
-        self._writer = None
+        self._columns = None
+        self._row = ""
         self.rows = 0
 
     def watched(self) -> dict:
@@ -52,11 +53,13 @@ class CsvRecorder(Observer):
     def start(self, n_steps, algorithm):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "w", newline="")
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(["time"] + [f"{i}.{n}" for i, n in self.variables])
+        csv.writer(self._file).writerow(["time"] + [f"{i}.{n}" for i, n in self.variables])
+        self._columns = algorithm.columns(self.variables)
+        # 17 significant digits round-trip every double exactly.
+        self._row = ",".join(["%.17g"] * (len(self.variables) + 1)) + "\n"
 
     def observe(self, step, time, algorithm):
-        self._writer.writerow([repr(time)] + [repr(algorithm.value(i, n)) for i, n in self.variables])
+        self._file.write(self._row % (time, *algorithm.gather(self._columns).tolist()))
         self.rows += 1
         if self.rows % self.flush_every == 0:
             self._file.flush()

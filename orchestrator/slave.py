@@ -13,10 +13,13 @@ from ctypes import byref
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real,
+                       fmi2ValueReference)
 from fmpy import calloc, free
 
 from .errors import CosimError, FmuError
@@ -134,6 +137,42 @@ class SlaveAdapter:
     def get_real(self, vrs):
         return self._call("fmi2GetReal", self._slave.getReal, vrs)
 
+    def real_reader(self, vrs):
+        """A function that reads the Reals ``vrs`` into one reused numpy array and returns it.
+
+        The value-reference and value buffers are allocated once; the hot loop of the master
+        then costs one FMI call per read and no list conversions.
+        """
+        n = len(vrs)
+        vr_buf = (fmi2ValueReference * n)(*vrs)
+        val_buf = (fmi2Real * n)()
+        view = np.ctypeslib.as_array(val_buf) if n else np.zeros(0)
+        fn, component = self._slave.fmi2GetReal, self._slave.component
+
+        def read():
+            try:
+                fn(component, vr_buf, n, val_buf)
+            except FMICallException as exc:
+                raise FmuError(self.name, "fmi2GetReal", self.time, str(exc), self.drain_log()) from None
+            return view
+        return read
+
+    def real_writer(self, vrs):
+        """A function that writes a sequence of floats to the Reals ``vrs`` (buffers reused)."""
+        n = len(vrs)
+        vr_buf = (fmi2ValueReference * n)(*vrs)
+        val_buf = (fmi2Real * n)()
+        view = np.ctypeslib.as_array(val_buf) if n else np.zeros(0)
+        fn, component = self._slave.fmi2SetReal, self._slave.component
+
+        def write(values):
+            view[:] = values
+            try:
+                fn(component, vr_buf, n, val_buf)
+            except FMICallException as exc:
+                raise FmuError(self.name, "fmi2SetReal", self.time, str(exc), self.drain_log()) from None
+        return write
+
     def set_real(self, vrs, values):
         self._call("fmi2SetReal", self._slave.setReal, vrs, values)
 
@@ -173,7 +212,15 @@ class SlaveAdapter:
         self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
 
     def exit_initialization(self) -> None:
+        """Leave initialization mode; an error the FMU logged counts as a failure.
+
+        pythonfmu FMUs cannot return fmi2Error, so ours report a failed initialization with an
+        error-level message and fmi2OK (and refuse every step afterwards).
+        """
         self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+        if any(r.status >= 3 for r in self._log):
+            raise FmuError(self.name, "fmi2ExitInitializationMode", self.time,
+                           "the FMU logged an error", self.drain_log())
 
     def do_step(self, time: float, step: float) -> None:
         self.time = time

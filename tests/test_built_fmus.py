@@ -14,7 +14,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu
 
-from components.physics import params, plant as plant_physics
+from components.physics import plant as plant_physics
 from orchestrator.compliance import check_fmu
 
 NAMES = ("CdprReference", "CdprPid", "CdprPlant")
@@ -234,11 +234,14 @@ def test_bad_input_gives_discard_and_a_named_message(paths):
                                           ({"b[2,1]": 0.0, "b[2,2]": 0.0, "b[3,1]": -2.0, "b[3,2]": 2.0},
                                            "collinear")])
 def test_bad_parameter_fails_initialization_and_names_it(paths, values, text):
-    plant = Raw(paths["CdprPlant"], "plant_badparam")
-    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
-        plant.init(**values)
-    assert any(s >= 3 and text in m for s, m in plant.log)
-    plant.fmu.freeInstance()
+    """pythonfmu has no fmi2Error: initialization returns OK with an error-level message,
+    and every step is then refused with fmi2Discard (a Python exception would mean fmi2Fatal
+    and, with pythonfmu 0.7.0, a host that can crash later)."""
+    plant = Raw(paths["CdprPlant"], "plant_badparam").init(**values)
+    assert any(s == 3 and "initialization failed" in m and text in m for s, m in plant.log)
+    with pytest.raises(FMICallException, match="discard"):
+        plant.fmu.doStep(0.0, 1e-3)
+    plant.close()
 
 
 def test_leaving_the_workspace_is_refused(paths):

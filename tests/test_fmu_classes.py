@@ -7,7 +7,6 @@ import pytest
 from components.cdpr_pid import CdprPid
 from components.cdpr_plant import CdprPlant
 from components.cdpr_reference import CdprReference
-from components.fmi_support import FmuInputError
 from components.physics import reference as ref_physics
 
 
@@ -95,9 +94,11 @@ def test_plant_refuses_a_bad_step(t, h, text):
 def test_plant_refuses_an_out_of_range_parameter(name, value, text):
     plant = make(CdprPlant)
     plant.set_real([vr(plant, name)], [value])
-    with pytest.raises(FmuInputError, match=text.replace("[", r"\[").replace("]", r"\]")):
-        plant.exit_initialization_mode()
-    assert any(s == "error" and text in m for s, m in messages(plant))
+    plant.exit_initialization_mode()  # must not raise: pythonfmu would turn it into fmi2Fatal
+    assert any(s == "error" and "initialization failed" in m and text in m
+               for s, m in messages(plant))
+    assert plant.do_step(0.0, 1e-3) is False
+    assert any(text in m for _, m in messages(plant))
 
 
 def test_plant_refuses_collinear_exit_points():
@@ -105,8 +106,9 @@ def test_plant_refuses_collinear_exit_points():
     for i, xyz in enumerate([(0.0, 0.0, 3.5), (1.0, 0.0, 3.5), (2.0, 0.0, 3.5)], start=1):
         for j, c in enumerate(xyz, start=1):
             plant.set_real([vr(plant, f"b[{i},{j}]")], [c])
-    with pytest.raises(FmuInputError, match="collinear"):
-        plant.exit_initialization_mode()
+    plant.exit_initialization_mode()
+    assert any(s == "error" and "collinear" in m for s, m in messages(plant))
+    assert plant.do_step(0.0, 1e-3) is False
 
 
 def test_plant_refuses_to_leave_the_region_below_the_exit_points():
@@ -192,14 +194,16 @@ def test_reference_reports_a_negative_tension_with_the_time():
 
 def test_reference_reports_a_singular_start():
     ref = make(CdprReference, R_helix=0.0, p_t=0.0, beta0=0.0, beta1=0.0, beta2=3.5)
-    with pytest.raises(ref_physics.ReferenceModelError, match="singular or ill-conditioned"):
-        ref.exit_initialization_mode()
+    ref.exit_initialization_mode()
+    assert any(s == "error" and "t = 0 s" in m and "singular or ill-conditioned" in m
+               for s, m in messages(ref))
+    assert ref.do_step(0.0, 1e-3) is False
 
 
 def test_reference_refuses_an_unknown_model():
     ref = make(CdprReference, model=7)
-    with pytest.raises(FmuInputError, match=r"model = 7 is out of range \[0, 3\]"):
-        ref.exit_initialization_mode()
+    ref.exit_initialization_mode()
+    assert any("model = 7 is out of range [0, 3]" in m for _, m in messages(ref))
 
 
 def test_reference_predictor_state_is_saved():
@@ -241,6 +245,19 @@ def test_pid_torque_limit_with_anti_windup():
     setn(pid, {"q_ref[1]": 0.0})
     # The integral stayed at 0 while saturated, so the torque drops at once to 0.
     assert get(pid, "zeta_m[1]") == 0.0
+
+
+def test_an_unexpected_exception_never_leaves_the_slave():
+    """pythonfmu turns an escaping exception into fmi2Fatal and may crash the host later."""
+    plant = initialized_plant()
+    plant._params = None  # sabotage: the next step hits a Python error inside the physics
+    assert plant.do_step(0.0, 1e-3) is False
+    assert plant.failure and "do_step failed" in plant.failure
+    assert plant.do_step(0.0, 1e-3) is False  # and it stays refused, with the reason
+    assert any("do_step failed" in m for _, m in messages(plant))
+    fresh = initialized_plant()
+    assert np.isnan(fresh.get_real([10**6])[0])  # an unknown value reference: logged, not raised
+    assert fresh.failure is None and fresh.do_step(0.0, 1e-3)
 
 
 def test_pid_state_includes_the_integral():

@@ -40,12 +40,6 @@ def length_rates(units: np.ndarray, v: np.ndarray) -> np.ndarray:
     return -units @ v
 
 
-def unit_rates(lengths: np.ndarray, units: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Time derivatives of the unit vectors, du_i/dt = -(v - u_i (u_i . v)) / L_i."""
-    proj = units @ v
-    return -(v[None, :] - units * proj[:, None]) / lengths[:, None]
-
-
 def trilaterate(b: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Point at distances ``lengths`` from the three exit points, on the lower side.
 

@@ -86,6 +86,13 @@ class RobotParams:
             object.__setattr__(self, name, value)
         if self.b.shape != (3, 3):
             raise ParameterError(f"exit points b must have shape (3, 3), got {self.b.shape}")
+        # Plain-float copy for the inner loops: numpy's per-call overhead dominates on
+        # three-element vectors, so the RK4 right-hand sides run on Python floats.
+        object.__setattr__(self, "floats", (
+            tuple(tuple(row) for row in self.b.tolist()), float(self.mass), float(self.gravity),
+            float(self.es), tuple(self.r.tolist()), tuple(self.inertia.tolist()),
+            tuple(self.friction.tolist()), float(self.damping), tuple(self.l0.tolist()),
+            tuple(self.q0.tolist())))
 
     @property
     def gravity_wrench(self) -> np.ndarray:
@@ -159,6 +166,9 @@ class HelixParams:
             value = np.array(getattr(self, name), dtype=float)
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "floats", (tuple(self.a.tolist()), float(self.radius),
+                                            float(self.pitch), tuple(self.centre.tolist()),
+                                            float(self.duration)))
 
     def problems(self) -> list[str]:
         """List every parameter that is out of range; empty when all are valid."""

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .geometry import GeometryError, cable_vectors, length_rates, trilaterate
+from .geometry import GeometryError, cable_vectors, trilaterate
 from .params import RobotParams
 
 N_STATES = 12
@@ -22,34 +22,70 @@ def unstretched_length(q: np.ndarray, p: RobotParams) -> np.ndarray:
     return p.l0 + p.r * (p.q0 - q)
 
 
-def cable_tension(lengths: np.ndarray, l_u: np.ndarray, stretch_rate: np.ndarray,
-                  p: RobotParams) -> np.ndarray:
-    """Unilateral cable tension [N] (paper eqs. 5, 7 plus optional Kelvin-Voigt damping).
-
-    tau = ES (L - l_u) / L + c d(L - l_u)/dt, and 0 when that is negative: a cable cannot push.
-    """
-    tau = p.es * (lengths - l_u) / lengths
-    if p.damping:
-        tau = tau + p.damping * stretch_rate
-    return np.maximum(tau, 0.0)
+def _ee_floats(x, v, l_u, lu_rate, f_ext, P):
+    """Float core of :func:`ee_acceleration`; P is ``RobotParams.floats``."""
+    b, m, g, es, _r, _J, _fv, c, _l0, _q0 = P
+    x0, x1, x2 = x
+    v0, v1, v2 = v
+    fx, fy, fz = f_ext[0], f_ext[1], f_ext[2] - m * g
+    tau = [0.0, 0.0, 0.0]
+    for i in range(3):
+        bx, by, bz = b[i]
+        dx, dy, dz = bx - x0, by - x1, bz - x2
+        L = math.sqrt(dx * dx + dy * dy + dz * dz)
+        t = es * (L - l_u[i]) / L
+        if c:
+            t += c * (-(dx * v0 + dy * v1 + dz * v2) / L - lu_rate[i])
+        if t < 0.0:
+            t = 0.0
+        k = t / L
+        fx += k * dx
+        fy += k * dy
+        fz += k * dz
+        tau[i] = t
+    return (fx / m, fy / m, fz / m), tau
 
 
 def ee_acceleration(x: np.ndarray, v: np.ndarray, l_u: np.ndarray, lu_rate: np.ndarray,
                     f_ext: np.ndarray, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
     """EE acceleration from m a = W tau + w_g + w_e (paper eq. 8).
 
+    Parameters
+    ----------
+    x, v : ndarray, shape (3,)
+        EE position [m] and velocity [m/s].
+    l_u, lu_rate : ndarray, shape (3,)
+        Unstretched cable lengths [m] and their rates [m/s].
+    f_ext : ndarray, shape (3,)
+        External force on the EE [N].
+    p : RobotParams
+        Robot data.
+
     Returns
     -------
     accel : ndarray, shape (3,)
         EE acceleration [m/s^2].
     tau : ndarray, shape (3,)
-        Cable tensions [N].
+        Cable tensions [N] (tau = max(0, ES (L - l_u) / L + c d(L - l_u)/dt)).
     """
-    lengths, units = cable_vectors(x, p.b)
-    tau = cable_tension(lengths, l_u, length_rates(units, v) - lu_rate, p)
-    force = units.T @ tau + f_ext
-    force[2] -= p.mass * p.gravity
-    return force / p.mass, tau
+    a, tau = _ee_floats(np.asarray(x, dtype=float).tolist(), np.asarray(v, dtype=float).tolist(),
+                        np.asarray(l_u, dtype=float).tolist(),
+                        np.asarray(lu_rate, dtype=float).tolist(),
+                        np.asarray(f_ext, dtype=float).tolist(), p.floats)
+    return np.array(a), np.array(tau)
+
+
+def _plant_floats(y, zeta, f_ext, P):
+    """Float core of :func:`plant_rhs`: (dy, tau) as lists."""
+    _b, _m, _g, _es, r, J, fv, _c, l0, q0 = P
+    w = y[9:12]
+    l_u = [l0[i] + r[i] * (q0[i] - y[6 + i]) for i in range(3)]
+    lu_rate = [-r[i] * w[i] for i in range(3)]
+    a, tau = _ee_floats(y[0:3], y[3:6], l_u, lu_rate, f_ext, P)
+    return [y[3], y[4], y[5], a[0], a[1], a[2], w[0], w[1], w[2],
+            (zeta[0] - r[0] * tau[0] - fv[0] * w[0]) / J[0],
+            (zeta[1] - r[1] * tau[1] - fv[1] * w[1]) / J[1],
+            (zeta[2] - r[2] * tau[2] - fv[2] * w[2]) / J[2]], tau
 
 
 def plant_rhs(t: float, y: np.ndarray, u: np.ndarray, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
@@ -73,19 +109,45 @@ def plant_rhs(t: float, y: np.ndarray, u: np.ndarray, p: RobotParams) -> tuple[n
     tau : ndarray, shape (3,)
         Cable tensions [N].
     """
-    q, qd = y[Q], y[QD]
-    l_u = unstretched_length(q, p)
-    accel, tau = ee_acceleration(y[X], y[V], l_u, -p.r * qd, u[3:6], p)
-    dy = np.empty(N_STATES)
-    dy[X] = y[V]
-    dy[V] = accel
-    dy[Q] = qd
-    dy[QD] = (u[0:3] - p.r * tau - p.friction * qd) / p.inertia
-    return dy, tau
+    u = np.asarray(u, dtype=float).tolist()
+    dy, tau = _plant_floats(np.asarray(y, dtype=float).tolist(), u[0:3], u[3:6], p.floats)
+    return np.array(dy), np.array(tau)
+
+
+def rk4_floats(f, t: float, y: list, h: float) -> list:
+    """One classical Runge-Kutta step of ``f(t, y) -> dy`` on lists of floats."""
+    hh = 0.5 * h
+    k1 = f(t, y)
+    k2 = f(t + hh, [a + hh * d for a, d in zip(y, k1)])
+    k3 = f(t + hh, [a + hh * d for a, d in zip(y, k2)])
+    k4 = f(t + h, [a + h * d for a, d in zip(y, k3)])
+    h6 = h / 6.0
+    return [a + h6 * (d1 + 2.0 * d2 + 2.0 * d3 + d4) for a, d1, d2, d3, d4 in zip(y, k1, k2, k3, k4)]
+
+
+def integrate_floats(f, t: float, y: list, h: float, h_max: float) -> list:
+    """Advance ``y`` from t to t + h by RK4 with equal substeps of at most ``h_max``."""
+    n = substeps(h, h_max)
+    dt = h / n
+    for k in range(n):
+        y = rk4_floats(f, t + k * dt, y, dt)
+    return y
+
+
+def integrate_plant(t: float, y: np.ndarray, h: float, u: np.ndarray, p: RobotParams,
+                    h_max: float) -> np.ndarray:
+    """Advance the plant state from t to t + h with the inputs u held (RK4, substeps <= h_max).
+
+    The same scheme as ``integrate(plant_rhs, ...)``, run on plain floats for speed.
+    """
+    u = np.asarray(u, dtype=float).tolist()
+    zeta, f_ext, P = u[0:3], u[3:6], p.floats
+    return np.array(integrate_floats(lambda _t, z: _plant_floats(z, zeta, f_ext, P)[0], t,
+                                     np.asarray(y, dtype=float).tolist(), h, h_max))
 
 
 def rk4_step(rhs, t: float, y: np.ndarray, h: float, u: np.ndarray, p) -> np.ndarray:
-    """One classical Runge-Kutta step of ``rhs(t, y, u, p) -> (dy, aux)`` with u held."""
+    """One classical Runge-Kutta step of any ``rhs(t, y, u, p) -> (dy, aux)`` with u held."""
     k1 = rhs(t, y, u, p)[0]
     k2 = rhs(t + 0.5 * h, y + (0.5 * h) * k1, u, p)[0]
     k3 = rhs(t + 0.5 * h, y + (0.5 * h) * k2, u, p)[0]

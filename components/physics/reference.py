@@ -14,16 +14,17 @@ t + h depends on the trajectory up to t + h only.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import cable_vectors, length_rates, unit_rates
+from .geometry import cable_vectors, length_rates
 from .params import HelixParams, PidGains, RobotParams
 from .pid import pid_integrate, pid_output
-from .plant import (N_STATES, QD, Q, V, X, ee_acceleration, integrate, plant_rhs, rest_state,
-                    static_equilibrium)
-from .trajectory import helix
+from .plant import (N_STATES, QD, Q, V, X, _ee_floats, integrate_floats, integrate_plant,
+                    rest_state, static_equilibrium)
+from .trajectory import helix_floats
 
 #: Values of the reference-model selector, in the order of the FMU's enumeration.
 REFERENCE_MODELS = ("rigid", "elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
@@ -94,39 +95,68 @@ class FeedForward:
     qd_rg: np.ndarray  # its rate [rad/s]
 
 
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 def feed_forward(t: float, rp: ReferenceParams) -> FeedForward:
     """Rigid inverse dynamics tau_rg = W^-1 (m a_rg - w_g - w_e) along the helix.
+
+    W^-1 is formed explicitly from cross products of the unit vectors (its rows are
+    u_j x u_k / det W), and the condition number is the Frobenius one,
+    cond_F(W) = ||W||_F ||W^-1||_F = sqrt(3) ||W^-1||_F, an upper bound of the 2-norm one.
 
     Raises
     ------
     ReferenceModelError
-        If W is singular or ill-conditioned (cond(W) > cond_max), or a required tension is
+        If W is singular or ill-conditioned (cond_F(W) > cond_max), or a required tension is
         below tau_min (a cable would have to push).
     """
     p = rp.robot
-    traj = helix(t, rp.helix)
-    x, v, a, jerk = traj
-    lengths, units = cable_vectors(x, p.b)
-    W = units.T
-    cond = np.linalg.cond(W)
-    if not np.isfinite(cond) or cond > rp.cond_max:
+    b, m, g, es, r, _J, _fv, _c, l0, q0 = p.floats
+    x, v, a, jerk = helix_floats(t, rp.helix)
+    units, lengths = [], []
+    for i in range(3):
+        d = (b[i][0] - x[0], b[i][1] - x[1], b[i][2] - x[2])
+        L = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        lengths.append(L)
+        units.append((d[0] / L, d[1] / L, d[2] / L))
+    u1, u2, u3 = units
+    rows = (_cross(u2, u3), _cross(u3, u1), _cross(u1, u2))
+    det = u1[0] * rows[0][0] + u1[1] * rows[0][1] + u1[2] * rows[0][2]
+    frob2 = sum(c0 * c0 + c1 * c1 + c2 * c2 for c0, c1, c2 in rows)
+    inv_norm = math.sqrt(frob2) / abs(det) if det else math.inf
+    cond = math.sqrt(3.0) * inv_norm
+    if not cond <= rp.cond_max:
         raise ReferenceModelError(
-            f"t = {t:.6g} s: wrench matrix W at x_rg = {x.tolist()} m is singular or "
+            f"t = {t:.6g} s: wrench matrix W at x_rg = {list(x)} m is singular or "
             f"ill-conditioned (cond(W) = {cond:.4g} > cond_max = {rp.cond_max:.4g})")
-    wrench = p.mass * a - rp.f_ext
-    wrench[2] += p.mass * p.gravity
-    tau = np.linalg.solve(W, wrench)
-    if np.min(tau) < rp.tau_min:
-        i = int(np.argmin(tau))
+    fe = rp.f_ext
+    w0, w1, w2 = m * a[0] - fe[0], m * a[1] - fe[1], m * a[2] - fe[2] + m * g
+    tau = [(row[0] * w0 + row[1] * w1 + row[2] * w2) / det for row in rows]
+    i_min = min(range(3), key=tau.__getitem__)
+    if tau[i_min] < rp.tau_min:
         raise ReferenceModelError(
-            f"t = {t:.6g} s: required tension tau_rg[{i + 1}] = {tau[i]:.6g} N is below "
-            f"tau_min = {rp.tau_min:.6g} N at x_rg = {x.tolist()} m (a cable would have to push)")
-    W_rate = unit_rates(lengths, units, v).T
-    tau_rate = np.linalg.solve(W, p.mass * jerk - W_rate @ tau)
-    l_rate = length_rates(units, v)
-    q_rg = p.q0 + (p.l0 - lengths) / p.r
-    return FeedForward(t=t, x=x, v=v, lengths=lengths, length_rates=l_rate, tau=tau,
-                       tau_rate=tau_rate, zeta=p.r * tau, q_rg=q_rg, qd_rg=-l_rate / p.r)
+            f"t = {t:.6g} s: required tension tau_rg[{i_min + 1}] = {tau[i_min]:.6g} N is below "
+            f"tau_min = {rp.tau_min:.6g} N at x_rg = {list(x)} m (a cable would have to push)")
+    # d(W tau)/dt = m jerk  =>  W dtau/dt = m jerk - dW/dt tau, with
+    # du_i/dt = -(v - u_i (u_i . v)) / L_i.
+    proj = [u[0] * v[0] + u[1] * v[1] + u[2] * v[2] for u in units]
+    c0 = c1 = c2 = 0.0
+    for u, pr, L, t_i in zip(units, proj, lengths, tau):
+        k = t_i / L
+        c0 += k * (v[0] - u[0] * pr)
+        c1 += k * (v[1] - u[1] * pr)
+        c2 += k * (v[2] - u[2] * pr)
+    c0, c1, c2 = m * jerk[0] + c0, m * jerk[1] + c1, m * jerk[2] + c2
+    tau_rate = [(row[0] * c0 + row[1] * c1 + row[2] * c2) / det for row in rows]
+    lengths = np.array(lengths)
+    l_rate = -np.array(proj)
+    r = np.array(r)
+    tau = np.array(tau)
+    return FeedForward(t=t, x=np.array(x), v=np.array(v), lengths=lengths, length_rates=l_rate,
+                       tau=tau, tau_rate=np.array(tau_rate), zeta=r * tau,
+                       q_rg=np.array(q0) + (np.array(l0) - lengths) / r, qd_rg=-l_rate / r)
 
 
 def elasto_static_reference(ff: FeedForward, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
@@ -170,20 +200,21 @@ def predictor_initial_state(rp: ReferenceParams) -> np.ndarray:
     return z
 
 
-def predictor_step(t: float, z: np.ndarray, h: float, rp: ReferenceParams) -> np.ndarray:
+def predictor_step(t: float, z: np.ndarray, h: float, rp: ReferenceParams,
+                   ff: FeedForward | None = None) -> np.ndarray:
     """Advance the closed-loop predictor from t to t + h.
 
     Its PID copy sees its plant copy at t and holds its torque over the step, as the real
-    loop does under Gauss-Seidel coupling.
+    loop does under Gauss-Seidel coupling. ``ff`` is the feed-forward at t, if already known.
     """
-    ff = feed_forward(t, rp)
+    ff = feed_forward(t, rp) if ff is None else ff
     q_es, qd_es = elasto_static_reference(ff, rp.robot)
     y, integral = z[:N_STATES], z[N_STATES:]
     e, e_rate = q_es - y[Q], qd_es - y[QD]
     zeta = pid_output(e, e_rate, integral, ff.zeta, rp.gains)
     u = np.concatenate([zeta, rp.f_ext])
     out = np.empty(PREDICTOR_STATES)
-    out[:N_STATES] = integrate(plant_rhs, t, y, h, u, rp.robot, rp.h_max)
+    out[:N_STATES] = integrate_plant(t, y, h, u, rp.robot, rp.h_max)
     out[N_STATES:] = pid_integrate(e, e_rate, integral, ff.zeta, rp.gains, h)
     return out
 
@@ -193,14 +224,37 @@ def predictor_step(t: float, z: np.ndarray, h: float, rp: ReferenceParams) -> np
 OPEN_LOOP_STATES = 6
 
 
+def _open_loop_floats(t, s, f_ext, P, helix_params):
+    x_rg, v_rg = helix_floats(t, helix_params)[:2]
+    b = P[0]
+    l_u, lu_rate = [], []
+    for i in range(3):
+        d = (b[i][0] - x_rg[0], b[i][1] - x_rg[1], b[i][2] - x_rg[2])
+        L = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        l_u.append(L)
+        lu_rate.append(-(d[0] * v_rg[0] + d[1] * v_rg[1] + d[2] * v_rg[2]) / L)
+    a, tau = _ee_floats(s[0:3], s[3:6], l_u, lu_rate, f_ext, P)
+    return [s[3], s[4], s[5], a[0], a[1], a[2]], tau
+
+
 def open_loop_rhs(t: float, s: np.ndarray, u: np.ndarray,
                   rp: ReferenceParams) -> tuple[np.ndarray, np.ndarray]:
-    """EE on elastic cables whose unstretched lengths follow l_rg(t) = L(x_rg(t))."""
-    traj = helix(t, rp.helix)
-    lengths, units = cable_vectors(traj[0], rp.robot.b)
-    accel, tau = ee_acceleration(s[0:3], s[3:6], lengths, length_rates(units, traj[1]),
-                                 u, rp.robot)
-    return np.concatenate([s[3:6], accel]), tau
+    """EE on elastic cables whose unstretched lengths follow l_rg(t) = L(x_rg(t)).
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    s : ndarray, shape (6,)
+        EE position [m] and velocity [m/s].
+    u : ndarray, shape (3,)
+        External force on the EE [N].
+    rp : ReferenceParams
+        Robot model and trajectory.
+    """
+    ds, tau = _open_loop_floats(t, np.asarray(s, dtype=float).tolist(),
+                                np.asarray(u, dtype=float).tolist(), rp.robot.floats, rp.helix)
+    return np.array(ds), np.array(tau)
 
 
 def open_loop_initial_state(rp: ReferenceParams) -> np.ndarray:
@@ -212,8 +266,10 @@ def open_loop_initial_state(rp: ReferenceParams) -> np.ndarray:
 
 
 def open_loop_step(t: float, s: np.ndarray, h: float, rp: ReferenceParams) -> np.ndarray:
-    """Advance the open-loop elasto-dynamic model from t to t + h."""
-    return integrate(open_loop_rhs, t, s, h, rp.f_ext, rp, rp.h_max)
+    """Advance the open-loop elasto-dynamic model from t to t + h (RK4, substeps <= h_max)."""
+    f_ext, P, hp = rp.f_ext.tolist(), rp.robot.floats, rp.helix
+    return np.array(integrate_floats(lambda t, z: _open_loop_floats(t, z, f_ext, P, hp)[0], t,
+                                     np.asarray(s, dtype=float).tolist(), h, rp.h_max))
 
 
 # --- dispatch -------------------------------------------------------------------------------
@@ -227,10 +283,13 @@ def initial_model_state(model: int, rp: ReferenceParams) -> np.ndarray:
 
 
 def step_model_state(model: int, t: float, z: np.ndarray, h: float,
-                     rp: ReferenceParams) -> np.ndarray:
-    """Advance the internal state of the selected reference model from t to t + h."""
+                     rp: ReferenceParams, ff: FeedForward | None = None) -> np.ndarray:
+    """Advance the internal state of the selected reference model from t to t + h.
+
+    ``ff`` is the feed-forward at t, if already known (it saves recomputing it).
+    """
     if model == ELASTO_DYNAMIC:
-        return predictor_step(t, z, h, rp)
+        return predictor_step(t, z, h, rp, ff)
     if model == ELASTO_DYNAMIC_OPEN_LOOP:
         return open_loop_step(t, z, h, rp)
     return z

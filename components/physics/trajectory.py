@@ -1,12 +1,14 @@
 """Circular helix of paper eq. 10 with analytic derivatives up to the jerk."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .params import HelixParams
 
 
-def helix_angle(t: float, p: HelixParams) -> np.ndarray:
+def helix_angle(t: float, p: HelixParams) -> tuple[float, float, float, float]:
     """Helix angle t_a [rad] and its first three time derivatives.
 
     The polynomial argument s = t / t_sim is clamped to [0, 1]; outside the trajectory the
@@ -14,21 +16,30 @@ def helix_angle(t: float, p: HelixParams) -> np.ndarray:
 
     Returns
     -------
-    ndarray, shape (4,)
+    tuple of float
         (t_a, dt_a/dt, d2t_a/dt2, d3t_a/dt3) in rad, rad/s, rad/s^2, rad/s^3.
     """
-    a = p.a
-    T = p.duration
+    a, _, _, _, T = p.floats
     s = t / T
+    value_at = lambda s: a[0] + s * (a[1] + s * (a[2] + s * (a[3] + s * (a[4] + s * a[5]))))  # noqa: E731
     if s <= 0.0 or s >= 1.0:
-        s = min(max(s, 0.0), 1.0)
-        value = a[0] + s * (a[1] + s * (a[2] + s * (a[3] + s * (a[4] + s * a[5]))))
-        return np.array([value, 0.0, 0.0, 0.0])
-    value = a[0] + s * (a[1] + s * (a[2] + s * (a[3] + s * (a[4] + s * a[5]))))
+        return value_at(min(max(s, 0.0), 1.0)), 0.0, 0.0, 0.0
     d1 = a[1] + s * (2 * a[2] + s * (3 * a[3] + s * (4 * a[4] + s * 5 * a[5])))
     d2 = 2 * a[2] + s * (6 * a[3] + s * (12 * a[4] + s * 20 * a[5]))
     d3 = 6 * a[3] + s * (24 * a[4] + s * 60 * a[5])
-    return np.array([value, d1 / T, d2 / T ** 2, d3 / T ** 3])
+    return value_at(s), d1 / T, d2 / (T * T), d3 / (T * T * T)
+
+
+def helix_floats(t: float, p: HelixParams) -> tuple[tuple[float, ...], ...]:
+    """Desired position, velocity, acceleration and jerk at t, as four (x, y, z) tuples."""
+    th, w, al, je = helix_angle(t, p)
+    _, R, pitch, centre, _ = p.floats
+    c, s = math.cos(th), math.sin(th)
+    return ((R * c + centre[0], R * s + centre[1], pitch * th + centre[2]),
+            (-R * s * w, R * c * w, pitch * w),
+            (-R * c * w * w - R * s * al, -R * s * w * w + R * c * al, pitch * al),
+            (R * s * w ** 3 - 3 * R * c * w * al - R * s * je,
+             -R * c * w ** 3 - 3 * R * s * w * al + R * c * je, pitch * je))
 
 
 def helix(t: float, p: HelixParams) -> np.ndarray:
@@ -46,17 +57,7 @@ def helix(t: float, p: HelixParams) -> np.ndarray:
     ndarray, shape (4, 3)
         Rows: x_rg [m], dx_rg/dt [m/s], d2x_rg/dt2 [m/s^2], d3x_rg/dt3 [m/s^3].
     """
-    th, w, al, je = helix_angle(t, p)
-    R = p.radius
-    c, s = np.cos(th), np.sin(th)
-    out = np.empty((4, 3))
-    out[0] = (R * c + p.centre[0], R * s + p.centre[1], p.pitch * th + p.centre[2])
-    out[1] = (-R * s * w, R * c * w, p.pitch * w)
-    out[2] = (-R * c * w * w - R * s * al, -R * s * w * w + R * c * al, p.pitch * al)
-    out[3] = (R * s * w ** 3 - 3 * R * c * w * al - R * s * je,
-              -R * c * w ** 3 - 3 * R * s * w * al + R * c * je,
-              p.pitch * je)
-    return out
+    return np.array(helix_floats(t, p))
 
 
 def start_point(p: HelixParams) -> np.ndarray:
