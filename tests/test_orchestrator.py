@@ -339,3 +339,14 @@ def test_scenario_dataclasses_are_frozen():
     s = Scenario(name="x")
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.name = "y"
+
+
+def test_closed_loop_baseline_matches_the_master(tmp_path, fmu_dir, robot, helix):
+    """components.physics.closed_loop (the benchmark's no-FMI baseline) is the same loop."""
+    from components.physics import closed_loop
+    kp, ki, kd = MODEL_GAINS["elasto_dynamic"]
+    ref = closed_loop.simulate("elasto_dynamic", robot, helix, params.PidGains(kp=kp, ki=ki, kd=kd),
+                               stop_time=1.0)
+    _, res = run(tmp_path, scenario("elasto_dynamic", stop=1.0), fmu_dir)
+    assert np.max(np.abs(res.vector("plant", "x") - ref["x"])) < 1e-9
+    assert np.max(np.abs(res.vector("reference", "x_rg") - ref["x_rg"])) < 1e-12
