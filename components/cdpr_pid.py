@@ -12,7 +12,8 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from components import __version__
-from components.fmi_support import FmuInputError, VariableTable, complete_model_description, guarded
+from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
+                                    guarded, refresh_initial_outputs)
 from components.physics import params as P
 from components.physics import pid as physics
 
@@ -31,6 +32,8 @@ class CdprPid(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.failure: str | None = None  # why this instance can no longer step
+        self._initializing = False  # between enter and exit of initialization mode
+        self._init_key: bytes | None = None  # knowns behind the outputs computed in it
         t = self.table = VariableTable(self)
         self.q_ref = t.real("q_ref", 3, "input", "rad", "reference angle q_ref of winch {i}")
         self.qd_ref = t.real("qd_ref", 3, "input", "rad/s", "rate of the reference angle of winch {i}")
@@ -61,6 +64,8 @@ class CdprPid(Fmi2Slave):
 
     @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
     def get_real(self, vrs):
+        if self._initializing:
+            refresh_initial_outputs(self)
         return self.table.get_reals(vrs)
 
     @guarded(sticky=False)
@@ -94,12 +99,19 @@ class CdprPid(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return gains
 
-    @guarded(label="initialization")
-    def exit_initialization_mode(self):
-        self.failure = None
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def _initialize(self):
         self._gains = self._build_gains()
         self._integral[:] = 0.0
         self._publish()
+
+    @guarded(label="initialization")
+    def exit_initialization_mode(self):
+        self._initializing = False
+        self.failure = None
+        self._initialize()
 
     def _errors(self):
         return self.q_ref - self.q_m, self.qd_ref - self.qd_m

@@ -13,7 +13,8 @@ from pythonfmu.enums import Fmi2Status
 
 from components import __version__
 from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
-                                    declare_robot_parameters, guarded, robot_from_arrays)
+                                    declare_robot_parameters, guarded, refresh_initial_outputs,
+                                    robot_from_arrays)
 from components.physics import params as P
 from components.physics import plant as physics
 from components.physics.geometry import GeometryError, cable_vectors
@@ -37,6 +38,8 @@ class CdprPlant(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.failure: str | None = None  # why this instance can no longer step
+        self._initializing = False  # between enter and exit of initialization mode
+        self._init_key: bytes | None = None  # knowns behind the outputs computed in it
         t = self.table = VariableTable(self)
         self.zeta = t.real("zeta", 3, "input", "N.m",
                            "motor torque zeta_m of winch {i} (positive winds cable in)")
@@ -67,6 +70,8 @@ class CdprPlant(Fmi2Slave):
 
     @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
     def get_real(self, vrs):
+        if self._initializing:
+            refresh_initial_outputs(self)
         return self.table.get_reals(vrs)
 
     @guarded(sticky=False)
@@ -100,12 +105,19 @@ class CdprPlant(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return params
 
-    @guarded(label="initialization")
-    def exit_initialization_mode(self):
-        self.failure = None
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def _initialize(self):
         self._params = self._build_params()
         self._y = physics.rest_state(self.q_init.copy(), self._params, self.f_ext.copy())
         self._publish()
+
+    @guarded(label="initialization")
+    def exit_initialization_mode(self):
+        self._initializing = False
+        self.failure = None
+        self._initialize()
 
     @guarded(False)
     def do_step(self, current_time, step_size):
@@ -134,7 +146,8 @@ class CdprPlant(Fmi2Slave):
         _, tau = physics.plant_rhs(self._time, y, np.concatenate([self.zeta, self.f_ext]), self._params)
         self.tau[:] = tau
         slack = tau <= 0.0
-        for i in np.flatnonzero(slack & ~self._slack):
+        # During initialization mode the parameters may still change: warn from exit on.
+        for i in np.flatnonzero(slack & ~self._slack & (not self._initializing)):
             self.log(f"{self.instance_name}: cable {i + 1} is slack (tension 0 N) at "
                      f"t = {self._time:.6g} s", Fmi2Status.warning)
         self._slack = slack

@@ -19,7 +19,8 @@ from pythonfmu.enums import Fmi2Status
 
 from components import __version__
 from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
-                                    declare_robot_parameters, guarded, robot_from_arrays)
+                                    declare_robot_parameters, guarded, refresh_initial_outputs,
+                                    robot_from_arrays)
 from components.physics import params as P
 from components.physics import reference as physics
 from components.physics.geometry import GeometryError, cable_vectors
@@ -41,6 +42,8 @@ class CdprReference(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.failure: str | None = None  # why this instance can no longer step
+        self._initializing = False  # between enter and exit of initialization mode
+        self._init_key: bytes | None = None  # knowns behind the outputs computed in it
         t = self.table = VariableTable(self)
         self.x_rg = t.real("x_rg", 3, "output", "m", "desired EE position x_rg, coordinate {axis}")
         self.v_rg = t.real("v_rg", 3, "output", "m/s", "desired EE velocity, coordinate {axis}")
@@ -95,6 +98,8 @@ class CdprReference(Fmi2Slave):
 
     @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
     def get_real(self, vrs):
+        if self._initializing:
+            refresh_initial_outputs(self)
         return self.table.get_reals(vrs)
 
     @guarded(sticky=False)
@@ -138,12 +143,19 @@ class CdprReference(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return params
 
-    @guarded(label="initialization")
-    def exit_initialization_mode(self):
-        self.failure = None
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def _initialize(self):
         self._params = self._build_params()
         self._z = physics.initial_model_state(int(self.model[0]), self._params)
         self._ff = self._publish(self._time, self._z)
+
+    @guarded(label="initialization")
+    def exit_initialization_mode(self):
+        self._initializing = False
+        self.failure = None
+        self._initialize()
 
     @guarded(False)
     def do_step(self, current_time, step_size):

@@ -121,6 +121,7 @@ class VariableTable:
         self.invalid: dict[str, float] = {}
         self.feedthrough: dict[str, list[str]] = {}
         self._real_getters: dict[int, object] = {}
+        self._known: list[np.ndarray] = []  # arrays of parameters and inputs
 
     def real(self, name: str, shape: tuple[int, ...] | int, causality: str, unit: str,
              description: str, start=0.0, low: float | None = None, high: float | None = None,
@@ -132,6 +133,8 @@ class VariableTable:
         shape = (shape,) if isinstance(shape, int) else tuple(shape)
         arr = np.array(np.broadcast_to(np.asarray(start, dtype=float), shape), dtype=float)
         self.arrays[name] = arr
+        if causality in ("parameter", "input"):
+            self._known.append(arr)
         if variability is None:
             variability = {"parameter": "fixed", "calculatedParameter": "fixed"}.get(
                 causality, "continuous")
@@ -155,6 +158,7 @@ class VariableTable:
         """Register a fixed Integer parameter and return its one-element array."""
         arr = np.array([start], dtype=np.int64)
         self.arrays[name] = arr
+        self._known.append(arr)
         var = Integer(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                       description=description, getter=lambda: int(arr[0]),
                       setter=lambda val: arr.__setitem__(0, val))
@@ -166,6 +170,7 @@ class VariableTable:
         """Register a fixed Boolean parameter and return its one-element array."""
         arr = np.array([start], dtype=bool)
         self.arrays[name] = arr
+        self._known.append(arr)
         var = Boolean(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                       description=description, getter=lambda: bool(arr[0]),
                       setter=lambda val: arr.__setitem__(0, val))
@@ -180,6 +185,10 @@ class VariableTable:
             return [getters[vr]() for vr in vrs]
         except KeyError as exc:
             raise TypeError(f"value reference {exc.args[0]} is not a Real variable") from None
+
+    def known_key(self) -> bytes:
+        """A fingerprint of every parameter and input value (to skip needless recomputation)."""
+        return b"".join(a.tobytes() for a in self._known)
 
     # --- checks --------------------------------------------------------------------------
     def set_reals(self, vrs, values) -> None:
@@ -243,6 +252,23 @@ class VariableTable:
             self.arrays[key][...] = np.asarray(value, dtype=self.arrays[key].dtype)
         self.invalid = dict(state["__invalid__"])
         return {k: v for k, v in state.items() if k not in ("__vars__", "__invalid__")}
+
+
+def refresh_initial_outputs(slave) -> None:
+    """Compute a slave's outputs during initialization mode, when its knowns changed.
+
+    FMI 2.0 lets an importer read the initial unknowns in initialization mode (libcosim does,
+    to propagate start values through connections before the first step). A failure here is
+    not reported: ``exit_initialization_mode`` reports it, with the final values.
+    """
+    key = slave.table.known_key()
+    if key == slave._init_key:
+        return
+    try:
+        slave._initialize()
+        slave._init_key = key
+    except Exception:  # noqa: BLE001 - reported later by exit_initialization_mode
+        slave._init_key = None
 
 
 def complete_model_description(table: VariableTable, root: Element) -> Element:

@@ -64,12 +64,15 @@ class _Bus:
         if self.read_names[inst]:
             self.values[inst] = self.readers[inst]()
 
-    def write_inputs(self, inst):
+    def write_inputs(self, inst, zero=False):
         entry = self.inputs.get(inst)
         if entry is not None:
             writer, buf, groups = entry
-            for src, src_pos, dst_pos in groups:
-                buf[dst_pos] = self.values[src][src_pos]
+            if zero:
+                buf[:] = 0.0
+            else:
+                for src, src_pos, dst_pos in groups:
+                    buf[dst_pos] = self.values[src][src_pos]
             writer(buf)
 
     def value(self, inst, name):
@@ -176,14 +179,35 @@ class GaussSeidel(Algorithm):
 
 
 class Jacobi(Algorithm):
-    """Parallel-style coupling: every FMU steps on the values of the last communication point."""
+    """Parallel-style coupling: every FMU steps on the values of the last communication point.
+
+    Parameters
+    ----------
+    initial_inputs : {"resolved", "zero"}
+        What the connected inputs hold in the first step: the outputs propagated once at t0
+        (the default, as libcosim and fmu-manipulation-toolbox's container do with FMUs that
+        compute their outputs in initialization mode), or 0.0 (as fmpy's SSP runner does).
+    """
 
     name = "jacobi"
+    INITIAL_INPUTS = ("resolved", "zero")
+
+    def __init__(self, initial_inputs: str = "resolved"):
+        if initial_inputs not in self.INITIAL_INPUTS:
+            raise ValueError(f"initial_inputs = {initial_inputs!r}; allowed: {self.INITIAL_INPUTS}")
+        self.initial_inputs = initial_inputs
+        self._first = True
+
+    def initialize(self):
+        super().initialize()
+        self._first = True
 
     def step(self, time, step_size):
         slaves = self.bus.slaves
+        zero = self._first and self.initial_inputs == "zero"
+        self._first = False
         for inst in self.order:
-            self.bus.write_inputs(inst)
+            self.bus.write_inputs(inst, zero)
         for inst in self.order:
             slaves[inst].do_step(time, step_size)
         for inst in self.order:

@@ -51,6 +51,14 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from .export import export
+    from .scenario import load_scenario
+    written = export(load_scenario(args.scenario), args.out, args.fmus)
+    print(f"wrote {written['ssp']} and {written['osp']}")
+    return 0
+
+
 def _check(args) -> int:
     from .compliance import check_fmu
     problems = [p for path in args.fmu for p in check_fmu(path)]
@@ -90,6 +98,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None,
                    help="scenarios run in parallel (default: number of CPUs, at most 4)")
     p.set_defaults(func=_reproduce)
+
+    p = sub.add_parser("export", help="write a scenario as SSP 1.0 and as an OSP system structure",
+                       description="Write DIR/<scenario>.ssp (SSP 1.0, FMUs in resources/, "
+                                   "parameter values inline) and DIR/osp/OspSystemStructure.xml "
+                                   "with the FMUs beside it; the plant's initial winch angles "
+                                   "and cable lengths are resolved to plain numbers.")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+    p.set_defaults(func=_export)
 
     p = sub.add_parser("check", help="list every compliance problem of FMUs",
                        description="Validate FMUs (fmpy's validator plus units, descriptions, "

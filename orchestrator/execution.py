@@ -73,8 +73,11 @@ class Execution:
         Instance name -> variable names the observers read.
     """
 
+    TIME_GRIDS = ("exact", "nanoseconds")
+
     def __init__(self, system: System, algorithm, start_time: float, stop_time: float,
-                 step_size: float, parameters=None, observers=(), watched=None):
+                 step_size: float, parameters=None, observers=(), watched=None,
+                 time_grid: str = "exact"):
         self.system = system
         self.algorithm = algorithm
         self.start_time, self.stop_time, self.step_size = start_time, stop_time, step_size
@@ -84,10 +87,28 @@ class Execution:
         self.watched = dict(watched or {})
         self.slaves: dict[str, SlaveAdapter] = {}
         self._files: dict = {}
+        if time_grid not in self.TIME_GRIDS:
+            raise CosimError(f"time_grid = {time_grid!r}; allowed: {', '.join(self.TIME_GRIDS)}")
+        self.time_grid = time_grid
+        self._t0_ns = round(start_time * 1e9)
+        self._h_ns = round(step_size * 1e9)
 
     def time_of(self, k: int) -> float:
-        """Communication point k: t0 + k h, never a running sum."""
+        """Communication point k, never a running sum.
+
+        ``exact``: t0 + k h. ``nanoseconds``: (t0 + k h) counted in integer nanoseconds and
+        converted to seconds, as libcosim does; its steps t_(k+1) - t_k then differ from h in
+        the last bits.
+        """
+        if self.time_grid == "nanoseconds":
+            return (self._t0_ns + k * self._h_ns) / 1e9
         return self.start_time + k * self.step_size
+
+    def step_of(self, k: int) -> float:
+        """Length of step k [s]."""
+        if self.time_grid == "nanoseconds":
+            return self.time_of(k + 1) - self.time_of(k)
+        return self.step_size
 
     def _load(self) -> None:
         for inst in self.system.order:
@@ -131,7 +152,7 @@ class Execution:
             for obs in self.observers:
                 obs.observe(0, self.start_time, self.algorithm)
             for k in range(self.n_steps):
-                self.algorithm.step(self.time_of(k), self.step_size)
+                self.algorithm.step(self.time_of(k), self.step_of(k))
                 outcome.steps = k + 1
                 outcome.time = self.time_of(k + 1)
                 for obs in self.observers:

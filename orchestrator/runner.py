@@ -34,7 +34,8 @@ def resolve_fmus(scenario: Scenario, fmu_dir) -> dict:
     return out
 
 
-def _variables_of(fmus: dict) -> dict:
+def variables_of(fmus: dict) -> dict:
+    """Instance -> {variable name: fmpy ScalarVariable}, read from each FMU's model description."""
     out = {}
     for role, path in fmus.items():
         try:
@@ -48,16 +49,18 @@ def _variables_of(fmus: dict) -> dict:
 def prepare(scenario: Scenario, fmu_dir, out_csv, progress: bool = True):
     """Build the :class:`Execution` of a scenario (nothing runs yet)."""
     fmus = resolve_fmus(scenario, fmu_dir)
-    variables_of = _variables_of(fmus)
+    variables = variables_of(fmus)
     system = System(fmus=fmus)
-    check_system(system, variables_of)  # every role and connection mismatch, before anything runs
-    parameters = fmu_parameters(scenario, variables_of)
-    recorded = recorded_variables(scenario, variables_of)
+    check_system(system, variables)  # every role and connection mismatch, before anything runs
+    parameters = fmu_parameters(scenario, variables)
+    recorded = recorded_variables(scenario, variables)
     recorder = CsvRecorder(out_csv, recorded)
     observers = [recorder] + ([ProgressObserver(scenario.name)] if progress else [])
     sim = scenario.simulation
-    return Execution(system, ALGORITHMS[sim.algorithm](), sim.start_time,
-                     sim.stop_time, sim.step_size, parameters, observers, recorder.watched())
+    algorithm = (ALGORITHMS["jacobi"](sim.initial_inputs) if sim.algorithm == "jacobi"
+                 else ALGORITHMS[sim.algorithm]())
+    return Execution(system, algorithm, sim.start_time, sim.stop_time, sim.step_size, parameters,
+                     observers, recorder.watched(), time_grid=sim.time_grid)
 
 
 def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = True) -> dict:

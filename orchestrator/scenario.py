@@ -21,6 +21,8 @@ Format (every table and key is optional; unknown ones are errors)::
     step_size = 1e-3                    # s
     algorithm = "gauss-seidel"          # gauss-seidel | jacobi
     record = ["plant.tau[1]"]           # extra variables, "instance.variable"
+    time_grid = "exact"                 # exact (t0 + k h) | nanoseconds (as libcosim)
+    initial_inputs = "resolved"         # jacobi only: resolved | zero (as fmpy's SSP runner)
 
     [robot]                             # set on every FMU that has the parameter
     m = 20.0
@@ -45,6 +47,10 @@ from .system import DEFAULT_ORDER
 
 REFERENCE_MODELS = ("rigid", "elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
 ALGORITHM_NAMES = ("gauss-seidel", "jacobi")
+#: Settings that match other tools: libcosim counts time in integer nanoseconds; fmpy's SSP
+#: runner starts every connected input at 0.0.
+TIME_GRIDS = ("exact", "nanoseconds")
+INITIAL_INPUTS = ("resolved", "zero")
 ROLE_NAMES = DEFAULT_ORDER
 
 #: Variables always recorded: what the paper's figures need (all part of the role interfaces).
@@ -79,6 +85,8 @@ class Simulation:
     step_size: float = 1e-3
     algorithm: str = "gauss-seidel"
     record: tuple = ()
+    time_grid: str = "exact"
+    initial_inputs: str = "resolved"
 
 
 @dataclass(frozen=True)
@@ -120,7 +128,7 @@ _TABLES = {
     "fmus": {role: str for role in ROLE_NAMES},
     "controller": {"reference_model": str, "kp": "gain", "ki": "gain", "kd": "gain"},
     "simulation": {"start_time": float, "stop_time": float, "step_size": float,
-                   "algorithm": str, "record": list},
+                   "algorithm": str, "record": list, "time_grid": str, "initial_inputs": str},
     "robot": None,
     "parameters": None,
 }
@@ -231,8 +239,20 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
                   f"instance among {', '.join(ROLE_NAMES)}")
         if (inst, name) not in record:
             record.append((inst, name))
+    time_grid = sim.get("time_grid", "exact")
+    if time_grid not in TIME_GRIDS:
+        _fail(src, "[simulation] time_grid",
+              f"'{time_grid}' is not allowed; allowed values: {', '.join(TIME_GRIDS)}")
+    initial_inputs = sim.get("initial_inputs", "resolved")
+    if initial_inputs not in INITIAL_INPUTS:
+        _fail(src, "[simulation] initial_inputs",
+              f"'{initial_inputs}' is not allowed; allowed values: {', '.join(INITIAL_INPUTS)}")
+    if initial_inputs != "resolved" and algorithm != "jacobi":
+        _fail(src, "[simulation] initial_inputs", "only the jacobi algorithm takes "
+              f"'{initial_inputs}'; Gauss-Seidel always propagates the values of t0")
     simulation = Simulation(start_time=start, stop_time=stop, step_size=step, algorithm=algorithm,
-                            record=tuple(record))
+                            record=tuple(record), time_grid=time_grid,
+                            initial_inputs=initial_inputs)
 
     robot = {k: _scalar_value(src, f"[robot] {k}", v) for k, v in data.get("robot", {}).items()}
     parameters = {}

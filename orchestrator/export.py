@@ -1,0 +1,223 @@
+"""Export a scenario for other co-simulation tools: an SSP 1.0 archive and an OSP system structure.
+
+Every value the orchestrator resolves at run time is written as a plain number: the plant's
+``q_init[i]`` and ``l0[i]`` (read from the reference FMU after its initialization, as the
+orchestrator's init couplings do), the reference model choice and the gains. Another tool then
+starts from the same equilibrium without knowing about init couplings, which neither libcosim
+nor fmpy's SSP runner nor fmu-manipulation-toolbox can express.
+
+The SSD keeps the literal prefixes ``ssd:``, ``ssc:`` and ``ssv:`` and a type element in every
+connector (libcosim's SSP parser needs both) and declares as input connectors only inputs that
+are connected (fmpy 0.3.32's SSP runner miswires an unconnected declared input).
+"""
+from __future__ import annotations
+
+import shutil
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from lxml import etree
+
+from .errors import CosimError
+from .runner import resolve_fmus, variables_of
+from .scenario import Scenario, fmu_parameters
+from .slave import FmuFile, SlaveAdapter
+from .system import System, check_system
+
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+      "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
+OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+#: Outputs exposed as connectors besides the connected ones (what the comparison reads).
+OBSERVED = {"reference": [f"x_rg[{i}]" for i in (1, 2, 3)],
+            "plant": [f"x[{i}]" for i in (1, 2, 3)] + [f"q[{i}]" for i in (1, 2, 3)]}
+
+
+@dataclass(frozen=True)
+class ResolvedRun:
+    """A scenario with everything resolved to plain values.
+
+    Attributes
+    ----------
+    system : System
+        FMUs and connections.
+    parameters : dict
+        Instance -> {variable: value}, including the resolved initial values.
+    types : dict
+        Instance -> {variable: FMI type}.
+    scenario : Scenario
+        The source scenario.
+    """
+
+    system: System
+    parameters: dict
+    types: dict
+    scenario: Scenario
+
+
+def resolve(scenario: Scenario, fmu_dir) -> ResolvedRun:
+    """Resolve a scenario's parameters and its init couplings to plain values.
+
+    The sources of the init couplings (the reference FMU) are instantiated and initialized
+    with the scenario's parameters, exactly as a run does, and the coupled values are read.
+    """
+    fmus = resolve_fmus(scenario, fmu_dir)
+    variables = variables_of(fmus)
+    system = System(fmus=fmus)
+    check_system(system, variables)
+    parameters = fmu_parameters(scenario, variables)
+    sources = sorted({c.source for c in system.init_couplings})
+    files = {}
+    try:
+        for inst in sources:
+            files[inst] = FmuFile(fmus[inst])
+            slave = SlaveAdapter(f"{inst}_export", files[inst])
+            try:
+                slave.instantiate()
+                slave.setup(scenario.simulation.start_time, scenario.simulation.stop_time)
+                for name, value in parameters[inst].items():
+                    slave.set_value(name, value)
+                slave.enter_initialization()
+                slave.exit_initialization()
+                for c in system.init_couplings:
+                    if c.source == inst:
+                        parameters[c.target][c.target_var] = slave.get_value(c.source_var)
+            finally:
+                slave.close()
+    finally:
+        for f in files.values():
+            f.cleanup()
+    types = {inst: {n: v.type for n, v in vs.items()} for inst, vs in variables.items()}
+    return ResolvedRun(system, parameters, types, scenario)
+
+
+def _text(value, kind: str) -> str:
+    if kind == "Boolean":
+        return "true" if value else "false"
+    if kind in ("Integer", "Enumeration"):
+        return str(int(value))
+    return repr(float(value))
+
+
+def _q(tag: str) -> str:
+    prefix, local = tag.split(":")
+    return f"{{{NS[prefix]}}}{local}"
+
+
+def _sub(parent, tag, **attrs):
+    return etree.SubElement(parent, _q(tag), {k: str(v) for k, v in attrs.items()})
+
+
+def build_ssd(run: ResolvedRun) -> etree._Element:
+    """The SystemStructure.ssd of a resolved run (SSP 1.0)."""
+    sim = run.scenario.simulation
+    root = etree.Element(_q("ssd:SystemStructureDescription"), version="1.0",
+                         name=run.scenario.name, nsmap=NS)
+    system = _sub(root, "ssd:System", name="cdpr")
+    elements = _sub(system, "ssd:Elements")
+    for inst in run.system.order:
+        comp = _sub(elements, "ssd:Component", name=inst, type="application/x-fmu-sharedlibrary",
+                    source=f"resources/{Path(run.system.fmus[inst]).name}")
+        ports = [(c.source_var, "output") for c in run.system.connections if c.source == inst]
+        ports += [(c.target_var, "input") for c in run.system.connections if c.target == inst]
+        ports += [(v, "output") for v in OBSERVED.get(inst, [])]
+        connectors = _sub(comp, "ssd:Connectors")
+        for name, kind in dict.fromkeys(ports):
+            _sub(_sub(connectors, "ssd:Connector", name=name, kind=kind),
+                 f"ssc:{run.types[inst][name]}")
+        if run.parameters.get(inst):
+            values = _sub(_sub(_sub(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding"),
+                          "ssd:ParameterValues")
+            params = _sub(_sub(values, "ssv:ParameterSet", version="1.0", name=inst),
+                          "ssv:Parameters")
+            for name, value in run.parameters[inst].items():
+                kind = run.types[inst][name]
+                _sub(_sub(params, "ssv:Parameter", name=name),
+                     f"ssv:{'Integer' if kind == 'Enumeration' else kind}", value=_text(value, kind))
+    connections = _sub(system, "ssd:Connections")
+    for c in run.system.connections:
+        _sub(connections, "ssd:Connection", startElement=c.source, startConnector=c.source_var,
+             endElement=c.target, endConnector=c.target_var)
+    experiment = _sub(root, "ssd:DefaultExperiment", startTime=repr(sim.start_time),
+                      stopTime=repr(sim.stop_time))
+    annotation = _sub(_sub(experiment, "ssd:Annotations"), "ssc:Annotation",
+                      type="com.opensimulationplatform")
+    _sub(_sub(annotation, "osp:Algorithm"), "osp:FixedStepAlgorithm",
+         baseStepSize=repr(sim.step_size))
+    return root
+
+
+def build_osp(run: ResolvedRun) -> etree._Element:
+    """The OspSystemStructure.xml of a resolved run (OSP system structure 0.1)."""
+    sim = run.scenario.simulation
+
+    def sub(parent, tag, **attrs):
+        return etree.SubElement(parent, f"{{{OSP_NS}}}{tag}", {k: str(v) for k, v in attrs.items()})
+
+    root = etree.Element(f"{{{OSP_NS}}}OspSystemStructure", version="0.1", nsmap={None: OSP_NS})
+    sub(root, "StartTime").text = repr(sim.start_time)
+    sub(root, "EndTime").text = repr(sim.stop_time)
+    sub(root, "BaseStepSize").text = repr(sim.step_size)
+    sub(root, "Algorithm").text = "fixedStep"
+    simulators = sub(root, "Simulators")
+    for inst in run.system.order:
+        node = sub(simulators, "Simulator", name=inst, source=Path(run.system.fmus[inst]).name,
+                   stepSize=repr(sim.step_size))
+        if run.parameters.get(inst):
+            values = sub(node, "InitialValues")
+            for name, value in run.parameters[inst].items():
+                kind = run.types[inst][name]
+                kind = "Integer" if kind == "Enumeration" else kind
+                sub(sub(values, "InitialValue", variable=name), kind, value=_text(value, kind))
+    connections = sub(root, "Connections")
+    for c in run.system.connections:
+        conn = sub(connections, "VariableConnection")
+        sub(conn, "Variable", simulator=c.source, name=c.source_var)
+        sub(conn, "Variable", simulator=c.target, name=c.target_var)
+    return root
+
+
+def ssp_schema_problems(ssd: etree._Element) -> list[str]:
+    """Problems of an SSD against the SSP 1.0 schema that ships with fmpy."""
+    import fmpy
+    schema = etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" /
+                                      "SystemStructureDescription.xsd"))
+    return [] if schema.validate(ssd) else [str(e) for e in schema.error_log]
+
+
+def export(scenario: Scenario, out_dir, fmu_dir="fmus") -> dict:
+    """Write ``DIR/<scenario>.ssp`` and ``DIR/osp/OspSystemStructure.xml`` (FMUs beside it).
+
+    Returns
+    -------
+    dict
+        Paths written and the resolved parameter values.
+
+    Raises
+    ------
+    CosimError
+        If the SSD does not validate against the SSP 1.0 schema.
+    """
+    out_dir = Path(out_dir)
+    run = resolve(scenario, fmu_dir)
+    ssd = build_ssd(run)
+    problems = ssp_schema_problems(ssd)
+    if problems:
+        raise CosimError(f"exported SSD for '{scenario.name}' is not valid SSP 1.0: {problems[0]}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ssp_path = out_dir / f"{scenario.name}.ssp"
+    with zipfile.ZipFile(ssp_path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", etree.tostring(ssd, xml_declaration=True,
+                                                         encoding="UTF-8", pretty_print=True))
+        for path in dict.fromkeys(run.system.fmus.values()):
+            z.write(path, f"resources/{Path(path).name}")
+    osp_dir = out_dir / "osp"
+    osp_dir.mkdir(exist_ok=True)
+    for path in dict.fromkeys(run.system.fmus.values()):
+        shutil.copy2(path, osp_dir / Path(path).name)
+    osp_path = osp_dir / "OspSystemStructure.xml"
+    osp_path.write_bytes(etree.tostring(build_osp(run), xml_declaration=True, encoding="UTF-8",
+                                        pretty_print=True))
+    return {"ssp": str(ssp_path), "osp": str(osp_path), "parameters": run.parameters}

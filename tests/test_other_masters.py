@@ -1,0 +1,344 @@
+"""The same system run by independent masters: libcosim, fmpy's SSP runner, an FMU container.
+
+Each uses Jacobi coupling; our orchestrator in Jacobi mode, with the setting that matches how
+each tool initializes and counts time, must reproduce its EE trajectory to 1e-9 m:
+
+- libcosim counts time in integer nanoseconds, so its step sizes differ from 1 ms in the last
+  bits: ours runs with ``time_grid = "nanoseconds"``. It propagates outputs to inputs during
+  and after initialization, as our default ``initial_inputs = "resolved"`` does (our FMUs
+  compute their outputs in initialization mode).
+- fmpy's SSP runner (0.3.32) starts every connected input at 0.0 and never reads outputs after
+  initialization: ours runs with ``initial_inputs = "zero"``. Its time is a running sum of
+  floats and its loop runs while t < stop, so it is given stop - h/2 to make exactly N steps.
+- fmu-manipulation-toolbox's container in its default (parallel) mode is Jacobi with
+  consistent initial values and t = t0 + n h: our default Jacobi settings.
+
+The rigid scenario is not covered: with the rigid gains the one-step Jacobi delay makes the
+winch loop unstable at 1 ms in every one of these tools, ours included (see the last tests).
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lxml import etree
+
+from orchestrator.export import export, resolve
+from orchestrator.reproduce import paper_scenario_dir
+from orchestrator.results import Results
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario, parse_scenario
+
+libcosimpy = pytest.importorskip("libcosimpy")
+from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
+from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
+from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+OSP_XSD = REPO.parent / "shared" / "schemas" / "osp" / "OspSystemStructure.xsd"
+STRATEGIES = ("elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
+H, STOP = 1e-3, 15.0
+N = int(round(STOP / H))
+TOL = 1e-9  # m
+
+
+def jacobi_scenario(name, stop=STOP, **settings):
+    """A paper scenario switched to Jacobi coupling with the given settings."""
+    base = load_scenario(paper_scenario_dir() / f"{name}.toml")
+    c = base.controller
+    return parse_scenario({
+        "scenario": {"name": name},
+        "controller": {"reference_model": c.reference_model, "kp": list(c.kp), "ki": list(c.ki),
+                       "kd": list(c.kd)},
+        "simulation": {"stop_time": stop, "step_size": H, "algorithm": "jacobi", **settings}},
+        source=f"<{name} jacobi>")
+
+
+def ours(tmp, fmu_dir, name, stop=STOP, **settings):
+    summary = run_scenario(jacobi_scenario(name, stop, **settings), tmp / f"ours_{name}_{len(settings)}"
+                           f"_{'_'.join(settings.values())}", fmu_dir, progress=False)
+    assert summary["status"] == "completed", summary["error"]
+    return Results.from_csv(summary["results_csv"]).vector("plant", "x")
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory, fmu_dir):
+    out = tmp_path_factory.mktemp("export")
+    return {name: export(jacobi_scenario(name), out / name, fmu_dir) for name in STRATEGIES}
+
+
+# --- the exported files ------------------------------------------------------------------------
+def test_export_writes_valid_ssp_and_osp(exported):
+    import fmpy
+    ssd_schema = etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" /
+                                          "SystemStructureDescription.xsd"))
+    osp_schema = etree.XMLSchema(file=str(OSP_XSD))
+    for name, written in exported.items():
+        with zipfile.ZipFile(written["ssp"]) as z:
+            names = set(z.namelist())
+            ssd = etree.fromstring(z.read("SystemStructure.ssd"))
+        assert {"resources/CdprReference.fmu", "resources/CdprPid.fmu",
+                "resources/CdprPlant.fmu"} <= names
+        assert ssd_schema.validate(ssd), ssd_schema.error_log
+        osp = etree.parse(written["osp"])
+        assert osp_schema.validate(osp), osp_schema.error_log
+        for fmu in ("CdprReference.fmu", "CdprPid.fmu", "CdprPlant.fmu"):
+            assert (Path(written["osp"]).parent / fmu).is_file()
+
+
+def test_export_writes_resolved_values_as_plain_numbers(exported, fmu_dir):
+    written = exported["elasto_dynamic"]
+    params = written["parameters"]
+    assert params["reference"]["model"] == 2
+    # q_init = q_ref(0) of the reference, the elasto-static elongation wound in (> 0 rad)
+    q_init = [params["plant"][f"q_init[{i}]"] for i in (1, 2, 3)]
+    assert all(q > 0.0 for q in q_init)
+    l0 = [params["plant"][f"l0[{i}]"] for i in (1, 2, 3)]
+    np.testing.assert_allclose(l0, [3.5443617196894563, 4.534589286804263, 4.534589286804263],
+                               rtol=1e-15)
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+    with zipfile.ZipFile(written["ssp"]) as z:
+        ssd = etree.fromstring(z.read("SystemStructure.ssd"))
+    plant = ssd.find(".//ssd:Component[@name='plant']", ns)
+    value = plant.find(".//ssv:Parameter[@name='q_init[1]']/ssv:Real", ns).get("value")
+    assert float(value) == q_init[0]
+    ref = ssd.find(".//ssd:Component[@name='reference']", ns)
+    assert ref.find(".//ssv:Parameter[@name='model']/ssv:Integer", ns).get("value") == "2"
+    osp = etree.parse(written["osp"]).getroot()
+    o = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
+    node = osp.find(".//o:Simulator[@name='plant']/o:InitialValues/o:InitialValue[@variable='l0[2]']/o:Real", o)
+    assert float(node.get("value")) == l0[1]
+
+
+def test_export_cli(tmp_path, fmu_dir):
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export",
+                           str(paper_scenario_dir() / "elasto_static.toml"), "--out", str(tmp_path),
+                           "--fmus", str(fmu_dir)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "elasto_static.ssp").is_file()
+    assert (tmp_path / "osp" / "OspSystemStructure.xml").is_file()
+
+
+# --- libcosim ----------------------------------------------------------------------------------
+def _libcosim_samples(observer, slave, vr, count):
+    # libcosimpy 0.0.6's time_series_real_samples drops the newest sample when from_step is 0;
+    # the C function returns the true count.
+    from libcosimpy._internal import libcosimc
+    fn = libcosimc().cosim_observer_slave_get_real_samples
+    fn.restype = ctypes.c_int64
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64, ctypes.c_size_t,
+                   ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int64),
+                   ctypes.POINTER(ctypes.c_int64)]
+    values, steps, times = ((ctypes.c_double * count)(), (ctypes.c_int64 * count)(),
+                            (ctypes.c_int64 * count)())
+    got = fn(ctypes.cast(observer.ptr(), ctypes.c_void_p), slave, vr, 0, count, values, steps, times)
+    assert got == count, got
+    assert list(steps) == list(range(count))
+    return np.array(values[:got])
+
+
+def run_libcosim(execution, n_steps):
+    log_output_level(CosimLogLevel.ERROR)
+    plant = execution.slave_index_from_instance_name("plant")
+    vr = {v.name.decode(): v.reference for v in execution.slave_variables(plant)}
+    series = CosimObserver.create_time_series(buffer_size=n_steps + 1)  # default keeps 10000
+    assert execution.add_observer(series)
+    for i in (1, 2, 3):
+        assert series.start_time_series(plant, vr[f"x[{i}]"], CosimVariableType.REAL)
+    ok = execution.step(step_count=n_steps)
+    return ok, np.column_stack([_libcosim_samples(series, plant, vr[f"x[{i}]"], n_steps + 1)
+                                for i in (1, 2, 3)]) if ok else None
+
+
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_libcosim_osp_and_ssp_match_our_jacobi_master(exported, tmp_path, fmu_dir, name):
+    written = exported[name]
+    ok, from_osp = run_libcosim(CosimExecution.from_osp_config_file(
+        osp_path=str(Path(written["osp"]).parent)), N)
+    assert ok
+    ok, from_ssp = run_libcosim(CosimExecution.from_ssp_file(ssp_path=written["ssp"]), N)
+    assert ok
+    mine = ours(tmp_path, fmu_dir, name, time_grid="nanoseconds")
+    assert np.max(np.abs(from_osp - mine)) < TOL
+    assert np.max(np.abs(from_ssp - mine)) < TOL
+    exact_grid = ours(tmp_path, fmu_dir, name)
+    # Documented, not hidden: with t0 + k h instead of libcosim's nanoseconds the two drift
+    # apart by rounding in the step sizes, far below the physics but measurable.
+    assert np.max(np.abs(exact_grid - mine)) > 0.0
+
+
+def test_nanosecond_time_grid_is_libcosims():
+    """libcosim keeps integer ns and converts each time point as ns / 1e9 (to_double_time_point);
+    the step it passes is the difference of two converted points (to_double_duration)."""
+    from orchestrator.algorithms import Jacobi
+    from orchestrator.execution import Execution
+    from orchestrator.system import System
+    ex = Execution(System(fmus={}), Jacobi(), 0.0, STOP, H, time_grid="nanoseconds")
+    for k in (0, 1, 7, 4999, 14999):
+        assert ex.time_of(k) == k * 1_000_000 / 1e9
+        assert ex.step_of(k) == (k + 1) * 1_000_000 / 1e9 - k * 1_000_000 / 1e9
+    steps = {ex.step_of(k) for k in range(N)}
+    assert len(steps) > 1 and all(abs(s - H) < 2e-15 for s in steps)
+
+
+# --- fmpy's SSP runner --------------------------------------------------------------------------
+def fmpy_ssp_parameter_set(ssp_path):
+    """fmpy 0.3.32 reads the SSD's parameter bindings but never applies them: pass them in."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+    ssd = read_ssd(ssp_path)
+    params = []
+    for comp in ssd.system.elements:
+        for binding in comp.parameterBindings:
+            for pset in binding.parameterValues:
+                params += [Parameter(name=f"{comp.name}.{p.name}", type=p.type, value=p.value)
+                           for p in pset.parameters]
+    return ParameterSet(name="bindings", parameters=params)
+
+
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_fmpy_ssp_matches_our_jacobi_master(exported, tmp_path, fmu_dir, name):
+    from fmpy.ssp.simulation import simulate_ssp
+    ssp = exported[name]["ssp"]
+    res = simulate_ssp(ssp, stop_time=STOP - H / 2, step_size=H,
+                       parameter_set=fmpy_ssp_parameter_set(ssp))
+    assert len(res) == N
+    theirs = np.column_stack([res[f"plant.x[{i}]"] for i in (1, 2, 3)])  # after steps 0..N-1
+    mine = ours(tmp_path, fmu_dir, name, initial_inputs="zero")
+    assert np.max(np.abs(theirs - mine[1:])) < TOL
+    default = ours(tmp_path, fmu_dir, name)
+    assert np.max(np.abs(default - mine)) > 1e-6  # the zero start is a real difference
+
+
+def test_fmpy_ssp_time_grid_is_a_running_sum(exported):
+    """Shown, and worked around above by stop - h/2: the loop runs while t < stop with t += h, so
+    2000 steps of 1 ms end just short of 2 s and a 2001st step is taken (15 s gives 15 001);
+    every row is stamped with its step's start time."""
+    from fmpy.ssp.simulation import simulate_ssp
+    ssp = exported["elasto_static"]["ssp"]
+    res = simulate_ssp(ssp, stop_time=2.0, step_size=H, parameter_set=fmpy_ssp_parameter_set(ssp))
+    assert len(res) == 2001
+    assert res["time"][0] == 0.0
+    assert res["time"][2000] != 2000 * H and abs(res["time"][2000] - 2.0) < 1e-9
+
+
+def test_fmpy_ssp_ignores_parameter_bindings(exported):
+    """Without parameter_set, the SSD's bindings are not applied: the plant starts at q = 0."""
+    from fmpy.ssp.simulation import simulate_ssp
+    res = simulate_ssp(exported["elasto_static"]["ssp"], stop_time=0.0015, step_size=1e-3)
+    assert abs(res["plant.q[1]"][0]) < 0.01  # instead of q_init[1] = 0.172 rad
+
+
+# --- fmu-manipulation-toolbox container -----------------------------------------------------------
+def build_container(out_dir, run, name):
+    files = {inst: Path(p).name for inst, p in run.system.fmus.items()}
+    for inst, path in run.system.fmus.items():
+        shutil.copy2(path, out_dir / files[inst])
+    spec = {
+        "name": f"{name}.fmu", "step_size": H, "mt": False, "sequential": False,
+        "auto_link": False, "auto_input": False, "auto_output": False, "auto_parameter": False,
+        "fmu": [files[i] for i in run.system.order],
+        "link": [[files[c.source], c.source_var, files[c.target], c.target_var]
+                 for c in run.system.connections],
+        "output": [[files["plant"], f"x[{i}]", f"x_{i}"] for i in (1, 2, 3)],
+        "start": [[files[inst], var, repr(v) if isinstance(v, float) else str(v)]
+                  for inst, values in run.parameters.items() for var, v in values.items()],
+    }
+    (out_dir / f"{name}.json").write_text(json.dumps(spec, indent=1))
+    tool = Path(sys.executable).with_name("fmucontainer")
+    proc = subprocess.run([str(tool), "-fmu-directory", str(out_dir), "-container", f"{name}.json"],
+                          capture_output=True, text=True, cwd=out_dir, timeout=300)
+    container = out_dir / f"{name}.fmu"
+    assert container.is_file(), proc.stdout + proc.stderr
+    return container
+
+
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_fmu_container_matches_our_jacobi_master(tmp_path, fmu_dir, name):
+    from fmpy import simulate_fmu
+    run = resolve(jacobi_scenario(name), fmu_dir)
+    container = build_container(tmp_path, run, f"cdpr_{name}")
+    res = simulate_fmu(str(container), start_time=0.0, stop_time=STOP, step_size=H,
+                       output_interval=H, output=["x_1", "x_2", "x_3"])
+    theirs = np.column_stack([res[f"x_{i}"] for i in (1, 2, 3)])
+    mine = ours(tmp_path, fmu_dir, name)
+    assert theirs.shape == mine.shape
+    assert np.max(np.abs(theirs - mine)) < TOL
+
+
+# --- the rigid gains under Jacobi -----------------------------------------------------------------
+def test_libcosim_also_diverges_with_the_rigid_gains(tmp_path, fmu_dir):
+    written = export(jacobi_scenario("rigid", stop=1.0), tmp_path / "rigid", fmu_dir)
+    ok, _ = run_libcosim(CosimExecution.from_osp_config_file(
+        osp_path=str(Path(written["osp"]).parent)), 1000)
+    assert not ok  # the plant refuses the step when the EE leaves the workspace, as in ours
+    summary = run_scenario(jacobi_scenario("rigid", stop=1.0), tmp_path / "ours", fmu_dir,
+                           progress=False)
+    assert summary["status"] == "failed"
+
+
+# --- a C host ------------------------------------------------------------------------------------
+C_HOST = REPO / "tests" / "c_host" / "host.c"
+
+
+def libpython():
+    name = sysconfig.get_config_var("LDLIBRARY") or ""
+    path = Path(sysconfig.get_config_var("LIBDIR") or "") / name
+    return path if ".so" in name and path.exists() else None
+
+
+@pytest.fixture(scope="module")
+def c_host(tmp_path_factory):
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler on this machine")
+    out = tmp_path_factory.mktemp("chost") / "host"
+    proc = subprocess.run([cc, "-O1", "-o", str(out), str(C_HOST), "-ldl"], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _run_host(host, fmu_dir, tmp_path, preload):
+    from fmpy import extract, read_model_description
+    fmu = fmu_dir / "CdprPlant.fmu"
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzipped = Path(extract(str(fmu), unzipdir=str(tmp_path / "plant")))
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD",)}
+    # The embedded interpreter must find numpy: give it this environment's site-packages.
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p.endswith("site-packages"))
+    if preload:
+        env["LD_PRELOAD"] = str(preload)
+    return subprocess.run([str(host), str(unzipped / "binaries" / "linux64" / "CdprPlant.so"),
+                           (unzipped / "resources").as_uri(), md.guid, str(vr["zeta[1]"]),
+                           str(vr["tau[1]"]), str(vr["x[1]"])],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+def test_c_host_fails_without_libpython_preloaded(c_host, fmu_dir, tmp_path):
+    proc = _run_host(c_host, fmu_dir, tmp_path, None)
+    assert proc.returncode != 0
+    assert "undefined symbol" in proc.stderr and "Py" in proc.stderr
+
+
+def test_c_host_runs_the_plant_with_libpython_preloaded(c_host, fmu_dir, tmp_path):
+    lib = libpython()
+    if lib is None:
+        pytest.skip("this Python has no shared libpython to preload")
+    proc = _run_host(c_host, fmu_dir, tmp_path, lib)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("step")]
+    assert len(lines) == 10
+    z = float(lines[-1].split()[-1])
+    assert 0.24 < z < 0.25  # the EE hangs at its sagged rest position, about 0.2417 m
