@@ -7,14 +7,10 @@ all three can be loaded in one Python process.
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu import Fmi2Slave
-from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from components import __version__
-from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
-                                    declare_robot_parameters, guarded, refresh_initial_outputs,
-                                    robot_from_arrays)
+from components.fmi_support import (CdprSlave, FmuInputError, StepRefused,
+                                    declare_robot_parameters, robot_from_arrays)
 from components.physics import params as P
 from components.physics import plant as physics
 from components.physics.geometry import GeometryError, cable_vectors
@@ -26,21 +22,15 @@ def _default_l0() -> np.ndarray:
     return cable_vectors(start_point(P.HelixParams()), np.array(P.DEFAULT_EXIT_POINTS))[0]
 
 
-class CdprPlant(Fmi2Slave):
+class CdprPlant(CdprSlave):
     """Point-mass EE on three elastic, unilateral cables driven by winches (paper eqs. 7-8)."""
 
-    author = "cdpr-cosim"
     description = ("3-cable CDPR plant: point-mass end-effector on elastic unilateral cables "
                    "with winch dynamics (Baklouti et al., ROMANSY 2018, eqs. 7-8)")
-    version = __version__
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=15.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.failure: str | None = None  # why this instance can no longer step
-        self._initializing = False  # between enter and exit of initialization mode
-        self._init_key: bytes | None = None  # knowns behind the outputs computed in it
-        t = self.table = VariableTable(self)
+        t = self.table
         self.zeta = t.real("zeta", 3, "input", "N.m",
                            "motor torque zeta_m of winch {i} (positive winds cable in)")
         self.f_ext = t.real("f_ext", 3, "input", "N", "external force w_e on the EE along {axis}")
@@ -60,41 +50,8 @@ class CdprPlant(Fmi2Slave):
                             "largest internal RK4 step; each communication step is split into "
                             "equal substeps no longer than this", start=1e-3, low=1e-9)
         self._y = np.zeros(physics.N_STATES)
-        self._time = 0.0
         self._slack = np.zeros(3, dtype=bool)
         self._params: P.RobotParams | None = None
-
-    # --- FMI glue -------------------------------------------------------------------------
-    def to_xml(self, model_options=None):
-        return complete_model_description(self.table, super().to_xml(model_options or {}))
-
-    @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
-    def get_real(self, vrs):
-        if self._initializing:
-            refresh_initial_outputs(self)
-        return self.table.get_reals(vrs)
-
-    @guarded(sticky=False)
-    def set_real(self, vrs, values):
-        self.table.set_reals(vrs, values)
-
-    @guarded()
-    def _get_fmu_state(self):
-        return self.table.snapshot({"y": self._y, "time": self._time, "slack": self._slack,
-                                    "initialized": self._params is not None,
-                                    "failure": self.failure})
-
-    @guarded()
-    def _set_fmu_state(self, state):
-        internal = self.table.restore(state)
-        self.failure = internal["failure"]
-        self._y = np.array(internal["y"])
-        self._time = float(internal["time"])
-        self._slack = np.array(internal["slack"], dtype=bool)
-        self._params = self._build_params() if internal["initialized"] else None
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._time = float(start_time)
 
     def _build_params(self) -> P.RobotParams:
         problems = self.table.bound_problems()
@@ -105,42 +62,31 @@ class CdprPlant(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return params
 
-    def enter_initialization_mode(self):
-        self._initializing = True
-
     def _initialize(self):
         self._params = self._build_params()
         self._y = physics.rest_state(self.q_init.copy(), self._params, self.f_ext.copy())
         self._publish()
 
-    @guarded(label="initialization")
-    def exit_initialization_mode(self):
-        self._initializing = False
-        self.failure = None
-        self._initialize()
-
-    @guarded(False)
-    def do_step(self, current_time, step_size):
-        problems = self.table.check_step(self._time, current_time, step_size, self.failure)
-        if problems:
-            self.log(f"{self.instance_name}: step at t = {current_time!r} s refused: "
-                     + "; ".join(problems), Fmi2Status.error)
-            return False
+    def _step(self, current_time, step_size):
         u = np.concatenate([self.zeta, self.f_ext])
         y = physics.integrate_plant(current_time, self._y, step_size, u, self._params,
                                     float(self.h_max))
         try:
             physics.check_state(y, self._params)
         except GeometryError as exc:
-            self.log(f"{self.instance_name}: step from t = {current_time!r} s refused: {exc}",
-                     Fmi2Status.error)
-            return False
+            raise StepRefused(str(exc)) from None
         self._y = y
-        self._time = current_time + step_size
-        self._publish()
-        return True
+        self._publish(current_time + step_size)
 
-    def _publish(self):
+    def _internal(self):
+        return {"y": self._y, "slack": self._slack}
+
+    def _restore(self, internal):
+        self._y = np.array(internal["y"])
+        self._slack = np.array(internal["slack"], dtype=bool)
+        self._params = self._build_params() if self.ready else None
+
+    def _publish(self, time=None):
         y = self._y
         self.x[:], self.v[:], self.q[:], self.qd[:] = y[physics.X], y[physics.V], y[physics.Q], y[physics.QD]
         _, tau = physics.plant_rhs(self._time, y, np.concatenate([self.zeta, self.f_ext]), self._params)
@@ -149,5 +95,5 @@ class CdprPlant(Fmi2Slave):
         # During initialization mode the parameters may still change: warn from exit on.
         for i in np.flatnonzero(slack & ~self._slack & (not self._initializing)):
             self.log(f"{self.instance_name}: cable {i + 1} is slack (tension 0 N) at "
-                     f"t = {self._time:.6g} s", Fmi2Status.warning)
+                     f"t = {self._time if time is None else time:.6g} s", Fmi2Status.warning)
         self._slack = slack

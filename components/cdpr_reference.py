@@ -13,14 +13,9 @@ reference model (paper §2, design notes §5):
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu import Fmi2Slave
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
 
-from components import __version__
-from components.fmi_support import (FmuInputError, VariableTable, complete_model_description,
-                                    declare_robot_parameters, guarded, refresh_initial_outputs,
-                                    robot_from_arrays)
+from components.fmi_support import (CdprSlave, FmuInputError, StepRefused,
+                                    declare_robot_parameters, robot_from_arrays)
 from components.physics import params as P
 from components.physics import reference as physics
 from components.physics.geometry import GeometryError, cable_vectors
@@ -30,21 +25,15 @@ _DEFAULT_HELIX = P.HelixParams()
 _DEFAULT_GAINS = P.PAPER_GAINS["rigid"]
 
 
-class CdprReference(Fmi2Slave):
+class CdprReference(CdprSlave):
     """Desired helix x_rg(t), rigid feed-forward zeta_rg and the reference winch angles q_ref."""
 
-    author = "cdpr-cosim"
     description = ("CDPR reference model: helix trajectory (eq. 10), rigid feed-forward "
                    "(eq. 2) and rigid / elasto-static / elasto-dynamic reference winch angles")
-    version = __version__
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=15.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.failure: str | None = None  # why this instance can no longer step
-        self._initializing = False  # between enter and exit of initialization mode
-        self._init_key: bytes | None = None  # knowns behind the outputs computed in it
-        t = self.table = VariableTable(self)
+        t = self.table
         self.x_rg = t.real("x_rg", 3, "output", "m", "desired EE position x_rg, coordinate {axis}")
         self.v_rg = t.real("v_rg", 3, "output", "m/s", "desired EE velocity, coordinate {axis}")
         self.zeta_rg = t.real("zeta_rg", 3, "output", "N.m",
@@ -88,41 +77,8 @@ class CdprReference(Fmi2Slave):
         self.l0 = t.real("l0", 3, "calculatedParameter", "m",
                          "cable length l0 of cable {i} at the trajectory start, where q = 0 (homing)")
         self._z = np.zeros(0)
-        self._time = 0.0
         self._params: physics.ReferenceParams | None = None
         self._ff: physics.FeedForward | None = None  # feed-forward at self._time (derived)
-
-    # --- FMI glue -------------------------------------------------------------------------
-    def to_xml(self, model_options=None):
-        return complete_model_description(self.table, super().to_xml(model_options or {}))
-
-    @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
-    def get_real(self, vrs):
-        if self._initializing:
-            refresh_initial_outputs(self)
-        return self.table.get_reals(vrs)
-
-    @guarded(sticky=False)
-    def set_real(self, vrs, values):
-        self.table.set_reals(vrs, values)
-
-    @guarded()
-    def _get_fmu_state(self):
-        return self.table.snapshot({"z": self._z, "time": self._time,
-                                    "initialized": self._params is not None,
-                                    "failure": self.failure})
-
-    @guarded()
-    def _set_fmu_state(self, state):
-        internal = self.table.restore(state)
-        self.failure = internal["failure"]
-        self._z = np.array(internal["z"])
-        self._time = float(internal["time"])
-        self._params = self._build_params() if internal["initialized"] else None
-        self._ff = None
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._time = float(start_time)
 
     def _build_params(self) -> physics.ReferenceParams:
         problems = self.table.bound_problems()
@@ -143,39 +99,27 @@ class CdprReference(Fmi2Slave):
             raise FmuInputError("; ".join(problems))
         return params
 
-    def enter_initialization_mode(self):
-        self._initializing = True
-
     def _initialize(self):
         self._params = self._build_params()
         self._z = physics.initial_model_state(int(self.model[0]), self._params)
         self._ff = self._publish(self._time, self._z)
 
-    @guarded(label="initialization")
-    def exit_initialization_mode(self):
-        self._initializing = False
-        self.failure = None
-        self._initialize()
-
-    @guarded(False)
-    def do_step(self, current_time, step_size):
-        problems = self.table.check_step(self._time, current_time, step_size, self.failure)
-        if problems:
-            self.log(f"{self.instance_name}: step at t = {current_time!r} s refused: "
-                     + "; ".join(problems), Fmi2Status.error)
-            return False
+    def _step(self, current_time, step_size):
         try:
             z = physics.step_model_state(int(self.model[0]), current_time, self._z, step_size,
                                          self._params, self._ff)
             ff = self._publish(current_time + step_size, z)
         except (physics.ReferenceModelError, GeometryError) as exc:
-            self.log(f"{self.instance_name}: step from t = {current_time!r} s refused: {exc}",
-                     Fmi2Status.error)
-            return False
-        self._z = z
-        self._time = current_time + step_size
-        self._ff = ff
-        return True
+            raise StepRefused(str(exc)) from None
+        self._z, self._ff = z, ff
+
+    def _internal(self):
+        return {"z": self._z}
+
+    def _restore(self, internal):
+        self._z = np.array(internal["z"])
+        self._params = self._build_params() if self.ready else None
+        self._ff = None
 
     def _publish(self, time, z) -> physics.FeedForward:
         """Compute the outputs at ``time`` from state ``z``; nothing is written on failure."""

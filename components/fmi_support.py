@@ -7,7 +7,9 @@ FMU state holds registered variables only. This module supplies what is missing:
   their unit, bounds and description, checks values set by the importer, and saves and
   restores the complete state (variables plus the slave's internal arrays);
 - :func:`complete_model_description` adds ``UnitDefinitions``, units and bounds, output
-  dependencies and ``InitialUnknowns`` to the XML that pythonfmu generates.
+  dependencies and ``InitialUnknowns`` to the XML that pythonfmu generates;
+- :class:`CdprSlave` is the base of the three slaves: the life cycle, the checks, the state
+  and the status handling they share, around hooks that each slave fills with its physics.
 
 Status codes: pythonfmu's binary maps a Python exception to ``fmi2Fatal`` and a ``do_step``
 that returns False to ``fmi2Discard``; it has no path to ``fmi2Error``. Worse, after a
@@ -26,8 +28,11 @@ from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+from . import __version__
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
 UNITS = {
@@ -254,23 +259,6 @@ class VariableTable:
         return {k: v for k, v in state.items() if k not in ("__vars__", "__invalid__")}
 
 
-def refresh_initial_outputs(slave) -> None:
-    """Compute a slave's outputs during initialization mode, when its knowns changed.
-
-    FMI 2.0 lets an importer read the initial unknowns in initialization mode (libcosim does,
-    to propagate start values through connections before the first step). A failure here is
-    not reported: ``exit_initialization_mode`` reports it, with the final values.
-    """
-    key = slave.table.known_key()
-    if key == slave._init_key:
-        return
-    try:
-        slave._initialize()
-        slave._init_key = key
-    except Exception:  # noqa: BLE001 - reported later by exit_initialization_mode
-        slave._init_key = None
-
-
 def complete_model_description(table: VariableTable, root: Element) -> Element:
     """Add units, bounds, output dependencies and InitialUnknowns to pythonfmu's XML."""
     used = sorted({m.unit for m in table.meta.values() if m.unit is not None})
@@ -370,3 +358,129 @@ def robot_from_arrays(a: dict[str, np.ndarray], l0: np.ndarray):
                          r=a["r"].copy(), inertia=a["J"].copy(), friction=a["f_v"].copy(),
                          damping=float(a["c_damp"][()]), l0=np.asarray(l0, dtype=float).copy(),
                          q0=a["q0"].copy())
+
+
+class StepRefused(Exception):
+    """Raised by a slave's ``_step`` to refuse a step; the state must be left untouched."""
+
+
+class CdprSlave(Fmi2Slave):
+    """What the three CDPR slaves share; each fills in the hooks.
+
+    Hooks
+    -----
+    ``_initialize()``
+        Compute the state and outputs from the parameters (called at exit of initialization
+        mode, and lazily while in it when an output is read).
+    ``_step(t, h)``
+        Advance from t to t + h and publish the outputs; raise :class:`StepRefused` to refuse.
+    ``_internal()`` / ``_restore(internal)``
+        The slave's state beyond its variables, for fmi2GetFMUstate / fmi2SetFMUstate.
+    ``_inputs_changed()``
+        Called after the importer set Reals (outputs with direct feedthrough follow).
+    """
+
+    author = "cdpr-cosim"
+    version = __version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=15.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.table = VariableTable(self)
+        self.failure: str | None = None  # why this instance can no longer step
+        self.ready = False  # initialized successfully
+        self._time = 0.0
+        self._initializing = False  # between enter and exit of initialization mode
+        self._init_key: bytes | None = None  # knowns behind the outputs computed in it
+
+    # --- hooks -----------------------------------------------------------------------------
+    def _initialize(self) -> None:
+        raise NotImplementedError
+
+    def _step(self, current_time: float, step_size: float) -> None:
+        raise NotImplementedError
+
+    def _internal(self) -> dict:
+        return {}
+
+    def _restore(self, internal: dict) -> None:
+        pass
+
+    def _inputs_changed(self) -> None:
+        pass
+
+    # --- FMI glue ---------------------------------------------------------------------------
+    def to_xml(self, model_options=None):
+        return complete_model_description(self.table, super().to_xml(model_options or {}))
+
+    @guarded(lambda self, vrs: [float("nan")] * len(vrs), sticky=False)
+    def get_real(self, vrs):
+        if self._initializing:
+            self._refresh_initial_outputs()
+        return self.table.get_reals(vrs)
+
+    @guarded(sticky=False)
+    def set_real(self, vrs, values):
+        self.table.set_reals(vrs, values)
+        if self.ready:
+            self._inputs_changed()
+
+    @guarded()
+    def _get_fmu_state(self):
+        return self.table.snapshot({"time": self._time, "failure": self.failure,
+                                    "ready": self.ready, **self._internal()})
+
+    @guarded()
+    def _set_fmu_state(self, state):
+        internal = self.table.restore(state)
+        self._time = float(internal.pop("time"))
+        self.failure = internal.pop("failure")
+        self.ready = bool(internal.pop("ready"))
+        self._restore(internal)
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._time = float(start_time)
+
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def _refresh_initial_outputs(self) -> None:
+        """Compute the outputs during initialization mode, when the knowns changed.
+
+        FMI 2.0 lets an importer read the initial unknowns in initialization mode (libcosim
+        does, to propagate start values through connections before the first step). A failure
+        here is not reported: exit_initialization_mode reports it, with the final values.
+        """
+        key = self.table.known_key()
+        if key == self._init_key:
+            return
+        try:
+            self._initialize()
+            self._init_key = key
+        except Exception:  # noqa: BLE001 - reported later by exit_initialization_mode
+            self._init_key = None
+
+    @guarded(label="initialization")
+    def exit_initialization_mode(self):
+        self._initializing = False
+        self.failure = None
+        self.ready = False
+        self._initialize()
+        self.ready = True
+
+    @guarded(False)
+    def do_step(self, current_time, step_size):
+        problems = self.table.check_step(self._time, current_time, step_size, self.failure)
+        if not (self.ready or self.failure):
+            problems.append("the FMU has not been initialized")
+        if not problems:
+            try:
+                self._step(current_time, step_size)
+            except StepRefused as exc:
+                problems = [str(exc)]
+        if problems:
+            self.log(f"{self.instance_name}: step from t = {current_time!r} s refused: "
+                     + "; ".join(problems), Fmi2Status.error)
+            return False
+        self._time = current_time + step_size
+        return True

@@ -247,6 +247,31 @@ def test_pid_torque_limit_with_anti_windup():
     assert get(pid, "zeta_m[1]") == 0.0
 
 
+def test_outputs_are_computed_in_initialization_mode():
+    """Initial unknowns can be read between enter and exit of initialization mode (libcosim
+    does, to propagate start values through connections), and they follow the knowns."""
+    ref = make(CdprReference, model=1)
+    ref.enter_initialization_mode()
+    q_ref = [get(ref, f"q_ref[{i}]") for i in (1, 2, 3)]
+    zeta_rg = [get(ref, f"zeta_rg[{i}]") for i in (1, 2, 3)]
+    assert all(q > 0.0 for q in q_ref) and get(ref, "l0[1]") == pytest.approx(3.5443617, abs=1e-7)
+    plant = make(CdprPlant)
+    setn(plant, {f"q_init[{i}]": q for i, q in zip((1, 2, 3), q_ref)})
+    plant.enter_initialization_mode()
+    x3 = get(plant, "x[3]")
+    assert x3 == pytest.approx(0.25, abs=1e-12)  # the elasto-static start lands on x_rg(0)
+    pid = make(CdprPid)
+    pid.enter_initialization_mode()
+    setn(pid, {f"zeta_ff[{i}]": z for i, z in zip((1, 2, 3), zeta_rg)})
+    assert get(pid, "zeta_m[1]") == pytest.approx(zeta_rg[0])
+    setn(plant, {"q_init[1]": 0.0})  # a known changed: the output follows
+    assert get(plant, "x[3]") < x3
+    for slave in (ref, plant, pid):
+        slave.exit_initialization_mode()
+        assert slave.failure is None
+    assert get(plant, "x[3]") < x3
+
+
 def test_an_unexpected_exception_never_leaves_the_slave():
     """pythonfmu turns an escaping exception into fmi2Fatal and may crash the host later."""
     plant = initialized_plant()

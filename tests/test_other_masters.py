@@ -18,8 +18,6 @@ winch loop unstable at 1 ms in every one of these tools, ours included (see the 
 """
 from __future__ import annotations
 
-import ctypes
-import json
 import os
 import shutil
 import subprocess
@@ -38,11 +36,10 @@ from orchestrator.results import Results
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario, parse_scenario
 
-libcosimpy = pytest.importorskip("libcosimpy")
-from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
-from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
-from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
-from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
+from orchestrator.other_tools import (build_container, fmpy_ssp_parameter_set, run_container,
+                                      run_fmpy_ssp, run_libcosim)
+
+pytest.importorskip("libcosimpy")  # in the test extra on Python 3.11 to 3.14 (its wheels)
 
 REPO = Path(__file__).resolve().parents[1]
 OSP_XSD = REPO.parent / "shared" / "schemas" / "osp" / "OspSystemStructure.xsd"
@@ -131,43 +128,12 @@ def test_export_cli(tmp_path, fmu_dir):
 
 
 # --- libcosim ----------------------------------------------------------------------------------
-def _libcosim_samples(observer, slave, vr, count):
-    # libcosimpy 0.0.6's time_series_real_samples drops the newest sample when from_step is 0;
-    # the C function returns the true count.
-    from libcosimpy._internal import libcosimc
-    fn = libcosimc().cosim_observer_slave_get_real_samples
-    fn.restype = ctypes.c_int64
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64, ctypes.c_size_t,
-                   ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int64),
-                   ctypes.POINTER(ctypes.c_int64)]
-    values, steps, times = ((ctypes.c_double * count)(), (ctypes.c_int64 * count)(),
-                            (ctypes.c_int64 * count)())
-    got = fn(ctypes.cast(observer.ptr(), ctypes.c_void_p), slave, vr, 0, count, values, steps, times)
-    assert got == count, got
-    assert list(steps) == list(range(count))
-    return np.array(values[:got])
-
-
-def run_libcosim(execution, n_steps):
-    log_output_level(CosimLogLevel.ERROR)
-    plant = execution.slave_index_from_instance_name("plant")
-    vr = {v.name.decode(): v.reference for v in execution.slave_variables(plant)}
-    series = CosimObserver.create_time_series(buffer_size=n_steps + 1)  # default keeps 10000
-    assert execution.add_observer(series)
-    for i in (1, 2, 3):
-        assert series.start_time_series(plant, vr[f"x[{i}]"], CosimVariableType.REAL)
-    ok = execution.step(step_count=n_steps)
-    return ok, np.column_stack([_libcosim_samples(series, plant, vr[f"x[{i}]"], n_steps + 1)
-                                for i in (1, 2, 3)]) if ok else None
-
-
 @pytest.mark.parametrize("name", STRATEGIES)
 def test_libcosim_osp_and_ssp_match_our_jacobi_master(exported, tmp_path, fmu_dir, name):
     written = exported[name]
-    ok, from_osp = run_libcosim(CosimExecution.from_osp_config_file(
-        osp_path=str(Path(written["osp"]).parent)), N)
+    ok, from_osp = run_libcosim(Path(written["osp"]).parent, N)
     assert ok
-    ok, from_ssp = run_libcosim(CosimExecution.from_ssp_file(ssp_path=written["ssp"]), N)
+    ok, from_ssp = run_libcosim(written["ssp"], N)
     assert ok
     mine = ours(tmp_path, fmu_dir, name, time_grid="nanoseconds")
     assert np.max(np.abs(from_osp - mine)) < TOL
@@ -193,27 +159,10 @@ def test_nanosecond_time_grid_is_libcosims():
 
 
 # --- fmpy's SSP runner --------------------------------------------------------------------------
-def fmpy_ssp_parameter_set(ssp_path):
-    """fmpy 0.3.32 reads the SSD's parameter bindings but never applies them: pass them in."""
-    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
-    ssd = read_ssd(ssp_path)
-    params = []
-    for comp in ssd.system.elements:
-        for binding in comp.parameterBindings:
-            for pset in binding.parameterValues:
-                params += [Parameter(name=f"{comp.name}.{p.name}", type=p.type, value=p.value)
-                           for p in pset.parameters]
-    return ParameterSet(name="bindings", parameters=params)
-
-
 @pytest.mark.parametrize("name", STRATEGIES)
 def test_fmpy_ssp_matches_our_jacobi_master(exported, tmp_path, fmu_dir, name):
-    from fmpy.ssp.simulation import simulate_ssp
-    ssp = exported[name]["ssp"]
-    res = simulate_ssp(ssp, stop_time=STOP - H / 2, step_size=H,
-                       parameter_set=fmpy_ssp_parameter_set(ssp))
-    assert len(res) == N
-    theirs = np.column_stack([res[f"plant.x[{i}]"] for i in (1, 2, 3)])  # after steps 0..N-1
+    theirs = run_fmpy_ssp(exported[name]["ssp"], STOP, H)  # after steps 0..N-1
+    assert len(theirs) == N
     mine = ours(tmp_path, fmu_dir, name, initial_inputs="zero")
     assert np.max(np.abs(theirs - mine[1:])) < TOL
     default = ours(tmp_path, fmu_dir, name)
@@ -240,37 +189,10 @@ def test_fmpy_ssp_ignores_parameter_bindings(exported):
 
 
 # --- fmu-manipulation-toolbox container -----------------------------------------------------------
-def build_container(out_dir, run, name):
-    files = {inst: Path(p).name for inst, p in run.system.fmus.items()}
-    for inst, path in run.system.fmus.items():
-        shutil.copy2(path, out_dir / files[inst])
-    spec = {
-        "name": f"{name}.fmu", "step_size": H, "mt": False, "sequential": False,
-        "auto_link": False, "auto_input": False, "auto_output": False, "auto_parameter": False,
-        "fmu": [files[i] for i in run.system.order],
-        "link": [[files[c.source], c.source_var, files[c.target], c.target_var]
-                 for c in run.system.connections],
-        "output": [[files["plant"], f"x[{i}]", f"x_{i}"] for i in (1, 2, 3)],
-        "start": [[files[inst], var, repr(v) if isinstance(v, float) else str(v)]
-                  for inst, values in run.parameters.items() for var, v in values.items()],
-    }
-    (out_dir / f"{name}.json").write_text(json.dumps(spec, indent=1))
-    tool = Path(sys.executable).with_name("fmucontainer")
-    proc = subprocess.run([str(tool), "-fmu-directory", str(out_dir), "-container", f"{name}.json"],
-                          capture_output=True, text=True, cwd=out_dir, timeout=300)
-    container = out_dir / f"{name}.fmu"
-    assert container.is_file(), proc.stdout + proc.stderr
-    return container
-
-
 @pytest.mark.parametrize("name", STRATEGIES)
 def test_fmu_container_matches_our_jacobi_master(tmp_path, fmu_dir, name):
-    from fmpy import simulate_fmu
-    run = resolve(jacobi_scenario(name), fmu_dir)
-    container = build_container(tmp_path, run, f"cdpr_{name}")
-    res = simulate_fmu(str(container), start_time=0.0, stop_time=STOP, step_size=H,
-                       output_interval=H, output=["x_1", "x_2", "x_3"])
-    theirs = np.column_stack([res[f"x_{i}"] for i in (1, 2, 3)])
+    container = build_container(tmp_path, resolve(jacobi_scenario(name), fmu_dir), f"cdpr_{name}", H)
+    theirs = run_container(container, STOP, H)
     mine = ours(tmp_path, fmu_dir, name)
     assert theirs.shape == mine.shape
     assert np.max(np.abs(theirs - mine)) < TOL
@@ -279,8 +201,7 @@ def test_fmu_container_matches_our_jacobi_master(tmp_path, fmu_dir, name):
 # --- the rigid gains under Jacobi -----------------------------------------------------------------
 def test_libcosim_also_diverges_with_the_rigid_gains(tmp_path, fmu_dir):
     written = export(jacobi_scenario("rigid", stop=1.0), tmp_path / "rigid", fmu_dir)
-    ok, _ = run_libcosim(CosimExecution.from_osp_config_file(
-        osp_path=str(Path(written["osp"]).parent)), 1000)
+    ok, _ = run_libcosim(Path(written["osp"]).parent, 1000)
     assert not ok  # the plant refuses the step when the EE leaves the workspace, as in ours
     summary = run_scenario(jacobi_scenario("rigid", stop=1.0), tmp_path / "ours", fmu_dir,
                            progress=False)
