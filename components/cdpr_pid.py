@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from components.fmi_support import CdprSlave, FmuInputError
+from components.fmi_support import CdprSlave, FmuInputError, declare_gains
 from components.physics import params as P
 from components.physics import pid as physics
-
-_DEFAULT_GAINS = P.PAPER_GAINS["rigid"]
 
 
 class CdprPid(CdprSlave):
@@ -30,12 +28,7 @@ class CdprPid(CdprSlave):
         self.qd_m = t.real("qd_m", 3, "input", "rad/s", "measured speed of winch {i}")
         self.zeta_ff = t.real("zeta_ff", 3, "input", "N.m", "feed-forward torque zeta_rg of winch {i}")
         self.zeta_m = t.real("zeta_m", 3, "output", "N.m", "motor torque zeta_m of winch {i} (eq. 3)")
-        self.kp = t.real("Kp", 3, "parameter", "N.m/rad", "proportional gain Kp of winch {i}",
-                         start=_DEFAULT_GAINS[0], low=0.0)
-        self.ki = t.real("Ki", 3, "parameter", "N.m/(rad.s)", "integral gain Ki of winch {i}",
-                         start=_DEFAULT_GAINS[1], low=0.0)
-        self.kd = t.real("Kd", 3, "parameter", "N.m.s/rad", "derivative gain Kd of winch {i}",
-                         start=_DEFAULT_GAINS[2], low=0.0)
+        self.kp, self.ki, self.kd = declare_gains(t, "")
         self.limit_on = t.boolean("limit_torque", "clip zeta_m to [-zeta_max, zeta_max] "
                                   "(with anti-windup)", start=False)
         self.zeta_max = t.real("zeta_max", 3, "parameter", "N.m",

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from components.fmi_support import (CdprSlave, FmuInputError, StepRefused,
+from components.fmi_support import (CdprSlave, FmuInputError, StepRefused, declare_gains,
                                     declare_robot_parameters, robot_from_arrays)
 from components.physics import params as P
 from components.physics import reference as physics
@@ -22,7 +22,6 @@ from components.physics.geometry import GeometryError, cable_vectors
 from components.physics.trajectory import start_point
 
 _DEFAULT_HELIX = P.HelixParams()
-_DEFAULT_GAINS = P.PAPER_GAINS["rigid"]
 
 
 class CdprReference(CdprSlave):
@@ -61,12 +60,7 @@ class CdprReference(CdprSlave):
         self.f_ext = t.real("f_ext", 3, "parameter", "N",
                             "external force w_e on the EE assumed by the feed-forward, along {axis}")
         self.robot_vars = declare_robot_parameters(t)
-        self.kp = t.real("Kp", 3, "parameter", "N.m/rad", "predictor PID proportional gain, winch {i}",
-                         start=_DEFAULT_GAINS[0], low=0.0)
-        self.ki = t.real("Ki", 3, "parameter", "N.m/(rad.s)", "predictor PID integral gain, winch {i}",
-                         start=_DEFAULT_GAINS[1], low=0.0)
-        self.kd = t.real("Kd", 3, "parameter", "N.m.s/rad", "predictor PID derivative gain, winch {i}",
-                         start=_DEFAULT_GAINS[2], low=0.0)
+        self.kp, self.ki, self.kd = declare_gains(t, "predictor ")
         self.h_max = t.real("h_max", (), "parameter", "s", "largest internal RK4 step of the predictors",
                             start=1e-3, low=1e-9)
         self.cond_max = t.real("cond_max", (), "parameter", "1",

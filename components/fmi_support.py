@@ -161,26 +161,21 @@ class VariableTable:
 
     def integer(self, name: str, description: str, start: int, low: int, high: int) -> np.ndarray:
         """Register a fixed Integer parameter and return its one-element array."""
-        arr = np.array([start], dtype=np.int64)
-        self.arrays[name] = arr
-        self._known.append(arr)
-        var = Integer(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                      description=description, getter=lambda: int(arr[0]),
-                      setter=lambda val: arr.__setitem__(0, val))
-        self._slave.register_variable(var)
-        self.meta[name] = _Meta(None, low, high, "parameter")
-        return arr
+        return self._fixed(Integer, int, np.int64, name, description, start, low, high)
 
     def boolean(self, name: str, description: str, start: bool) -> np.ndarray:
         """Register a fixed Boolean parameter and return its one-element array."""
-        arr = np.array([start], dtype=bool)
+        return self._fixed(Boolean, bool, bool, name, description, start, None, None)
+
+    def _fixed(self, kind, convert, dtype, name, description, start, low, high) -> np.ndarray:
+        arr = np.array([start], dtype=dtype)
         self.arrays[name] = arr
         self._known.append(arr)
-        var = Boolean(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                      description=description, getter=lambda: bool(arr[0]),
-                      setter=lambda val: arr.__setitem__(0, val))
+        var = kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                   description=description, getter=lambda: convert(arr[0]),
+                   setter=lambda val: arr.__setitem__(0, val))
         self._slave.register_variable(var)
-        self.meta[name] = _Meta(None, None, None, "parameter")
+        self.meta[name] = _Meta(None, low, high, "parameter")
         return arr
 
     def get_reals(self, vrs) -> list[float]:
@@ -346,6 +341,22 @@ def declare_robot_parameters(table: VariableTable) -> dict[str, np.ndarray]:
         "ES": table.real("ES", (), "calculatedParameter", "N",
                          "axial rigidity ES = E pi d_cable^2 / 4 of each cable"),
     }
+
+
+def declare_gains(table: VariableTable, whose: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Declare Kp[i], Ki[i], Kd[i] (defaults: the paper's rigid-model gains).
+
+    ``whose`` completes the descriptions ("" for the PID, "predictor " for the reference's copy).
+    """
+    from .physics import params as P
+
+    kp, ki, kd = P.PAPER_GAINS["rigid"]
+    return (table.real("Kp", 3, "parameter", "N.m/rad", f"{whose}PID proportional gain Kp, winch {{i}}",
+                       start=kp, low=0.0),
+            table.real("Ki", 3, "parameter", "N.m/(rad.s)", f"{whose}PID integral gain Ki, winch {{i}}",
+                       start=ki, low=0.0),
+            table.real("Kd", 3, "parameter", "N.m.s/rad", f"{whose}PID derivative gain Kd, winch {{i}}",
+                       start=kd, low=0.0))
 
 
 def robot_from_arrays(a: dict[str, np.ndarray], l0: np.ndarray):
