@@ -75,9 +75,6 @@ class _Bus:
                     buf[dst_pos] = self.values[src][src_pos]
             writer(buf)
 
-    def value(self, inst, name):
-        return float(self.values[inst][self.position[inst][name]])
-
     def gather(self, columns):
         """Values of (instance, variable) pairs, in order, as one array."""
         return np.concatenate([self.values[inst][pos] for inst, pos in columns])
@@ -150,10 +147,6 @@ class Algorithm(ABC):
     @abstractmethod
     def step(self, time: float, step_size: float) -> None:
         """Advance every FMU from ``time`` to ``time + step_size``."""
-
-    def value(self, inst: str, name: str) -> float:
-        """Latest value of a watched or connected variable."""
-        return self.bus.value(inst, name)
 
     def columns(self, variables):
         """Pre-resolved handle for :meth:`gather` of several (instance, variable) pairs."""

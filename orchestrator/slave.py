@@ -134,9 +134,6 @@ class SlaveAdapter:
             raise CosimError(f"FMU instance '{self.name}' ({self.fmu.path.name}) has no variable "
                              f"'{name}'") from None
 
-    def get_real(self, vrs):
-        return self._call("fmi2GetReal", self._slave.getReal, vrs)
-
     def real_reader(self, vrs):
         """A function that reads the Reals ``vrs`` into one reused numpy array and returns it.
 
@@ -172,9 +169,6 @@ class SlaveAdapter:
             except FMICallException as exc:
                 raise FmuError(self.name, "fmi2SetReal", self.time, str(exc), self.drain_log()) from None
         return write
-
-    def set_real(self, vrs, values):
-        self._call("fmi2SetReal", self._slave.setReal, vrs, values)
 
     def set_value(self, name: str, value) -> None:
         """Set one variable by name with the FMI type its model description declares."""
@@ -225,18 +219,6 @@ class SlaveAdapter:
     def do_step(self, time: float, step: float) -> None:
         self.time = time
         self._call("fmi2DoStep", self._slave.doStep, time, step)
-
-    def reset(self) -> None:
-        self._call("fmi2Reset", self._slave.reset)
-
-    def get_state(self):
-        return self._call("fmi2GetFMUstate", self._slave.getFMUstate)
-
-    def set_state(self, state) -> None:
-        self._call("fmi2SetFMUstate", self._slave.setFMUstate, state)
-
-    def free_state(self, state) -> None:
-        self._call("fmi2FreeFMUstate", self._slave.freeFMUstate, state)
 
     def close(self) -> None:
         """Terminate and free the instance; never raises (it runs on error paths too)."""

@@ -76,7 +76,10 @@ def exported(tmp_path_factory, fmu_dir):
 
 # --- the exported files ------------------------------------------------------------------------
 def test_export_writes_valid_ssp_and_osp(exported):
+    """SSP 1.0 against fmpy's copy of the schema; OSP against the schema in ../shared (libcosim
+    validates the file against its own embedded copy too, when the tests below load it)."""
     import fmpy
+    assert OSP_XSD.is_file(), f"OSP schema not found at {OSP_XSD}: shared/ must lie beside the clone"
     ssd_schema = etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" /
                                           "SystemStructureDescription.xsd"))
     osp_schema = etree.XMLSchema(file=str(OSP_XSD))

@@ -30,11 +30,6 @@ def cable_vectors(x: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return lengths, diff / lengths[:, None]
 
 
-def wrench_matrix(units: np.ndarray) -> np.ndarray:
-    """Wrench matrix W = [u_1 u_2 u_3] (columns are the cable unit vectors)."""
-    return units.T
-
-
 def length_rates(units: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rates of the geometric cable lengths dL_i/dt = -u_i . v [m/s]."""
     return -units @ v
