@@ -191,6 +191,30 @@ def test_fmpy_ssp_ignores_parameter_bindings(exported):
     assert abs(res["plant.q[1]"][0]) < 0.01  # instead of q_init[1] = 0.172 rad
 
 
+def test_fmpy_ssp_miswires_an_unconnected_input_connector(exported, tmp_path):
+    """Why the export declares only connected inputs: fmpy 0.3.32 feeds a declared but
+    unconnected input from the source of the input declared before it."""
+    from fmpy.ssp.simulation import simulate_ssp
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
+    source = exported["elasto_static"]["ssp"]
+    with zipfile.ZipFile(source) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    ssd = etree.fromstring(members["SystemStructure.ssd"])
+    connectors = ssd.find(".//ssd:Component[@name='plant']/ssd:Connectors", ns)
+    extra = etree.SubElement(connectors, f"{{{ns['ssd']}}}Connector", name="f_ext[1]", kind="input")
+    etree.SubElement(extra, f"{{{ns['ssc']}}}Real")
+    members["SystemStructure.ssd"] = etree.tostring(ssd, xml_declaration=True, encoding="UTF-8")
+    modified = tmp_path / "unconnected.ssp"
+    with zipfile.ZipFile(modified, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    res = simulate_ssp(str(modified), stop_time=0.01 - H / 2, step_size=H,
+                       parameter_set=fmpy_ssp_parameter_set(source))
+    assert np.any(res["plant.f_ext[1]"] != 0.0)  # it should have stayed at its start value 0
+    np.testing.assert_array_equal(res["plant.f_ext[1]"], res["pid.zeta_m[3]"])
+
+
 # --- fmu-manipulation-toolbox container -----------------------------------------------------------
 @pytest.mark.parametrize("name", STRATEGIES)
 def test_fmu_container_matches_our_jacobi_master(tmp_path, fmu_dir, name):
