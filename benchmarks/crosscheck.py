@@ -20,22 +20,18 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.export import export, resolve
-from orchestrator.other_tools import build_container, run_container, run_fmpy_ssp, run_libcosim
+from orchestrator.other_tools import (build_container, jacobi_variant, run_container, run_fmpy_ssp,
+                                      run_libcosim)
 from orchestrator.reproduce import ensure_fmus, paper_scenario_dir
 from orchestrator.results import Results
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario, parse_scenario
 
 STRATEGIES = ("elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
 H = 1e-3
 
 
 def jacobi(name, stop, **settings):
-    c = load_scenario(paper_scenario_dir() / f"{name}.toml").controller
-    return parse_scenario({"scenario": {"name": name},
-                           "controller": {"reference_model": c.reference_model, "kp": list(c.kp),
-                                          "ki": list(c.ki), "kd": list(c.kd)},
-                           "simulation": {"stop_time": stop, "algorithm": "jacobi", **settings}})
+    return jacobi_variant(paper_scenario_dir() / f"{name}.toml", stop, **settings)
 
 
 def ours(name, stop, fmu_dir, out, **settings):

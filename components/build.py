@@ -7,10 +7,12 @@ Python host that has numpy, with nothing from this repository installed.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import logging
 import shutil
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -18,12 +20,38 @@ HERE = Path(__file__).resolve().parent
 FMUS = {"CdprReference": "cdpr_reference.py", "CdprPid": "cdpr_pid.py", "CdprPlant": "cdpr_plant.py"}
 DEFAULT_OUT = Path("fmus")
 _SHIPPED = ("__init__.py", "fmi_support.py", "physics")
+#: Written into every FMU: the fingerprint of the source it was built from.
+FINGERPRINT_MEMBER = "resources/components/BUILD_FINGERPRINT"
 
 logger = logging.getLogger(__name__)
 
 
 class BuildError(RuntimeError):
     """An FMU could not be built."""
+
+
+def source_fingerprint() -> str:
+    """SHA-256 of every source file an FMU carries (slave scripts, glue and physics)."""
+    files = sorted([HERE / f for f in FMUS.values()] + [HERE / "__init__.py", HERE / "fmi_support.py"]
+                   + list((HERE / "physics").glob("*.py")))
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.name.encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()
+
+
+def fmus_up_to_date(out_dir: Path | str = DEFAULT_OUT) -> bool:
+    """True when every FMU exists in ``out_dir`` and was built from the current source."""
+    current = source_fingerprint()
+    for name in FMUS:
+        path = Path(out_dir) / f"{name}.fmu"
+        try:
+            with zipfile.ZipFile(path) as z:
+                if z.read(FINGERPRINT_MEMBER).decode() != current:
+                    return False
+        except (OSError, KeyError, zipfile.BadZipFile):
+            return False
+    return True
 
 
 def _stage_package(tmp: Path) -> Path:
@@ -35,6 +63,7 @@ def _stage_package(tmp: Path) -> Path:
             shutil.copytree(src, pkg / name, ignore=shutil.ignore_patterns("__pycache__"))
         else:
             shutil.copy2(src, pkg / name)
+    (pkg / "BUILD_FINGERPRINT").write_text(source_fingerprint())
     return pkg
 
 

@@ -95,7 +95,7 @@ class CdprReference(CdprSlave):
 
     def _initialize(self):
         self._params = self._build_params()
-        self._z = physics.initial_model_state(int(self.model[0]), self._params)
+        self._z = physics.initial_model_state(int(self.model[0]), self._params, self._time)
         self._ff = self._publish(self._time, self._z)
 
     def _step(self, current_time, step_size):

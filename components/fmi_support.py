@@ -191,17 +191,43 @@ class VariableTable:
         return b"".join(a.tobytes() for a in self._known)
 
     # --- checks --------------------------------------------------------------------------
-    def set_reals(self, vrs, values) -> None:
-        """Store Real values set by the importer; a non-finite one is refused and logged."""
+    def set_reals(self, vrs, values, initialized: bool) -> None:
+        """Store Real values set by the importer.
+
+        Refused, with an error message that names the variable and the value: a non-finite
+        value; an output or calculated parameter; a (fixed) parameter once the FMU has left
+        initialization mode. A refused non-finite input makes the next step fail.
+        """
+        name_of = self._slave.instance_name
         for vr, value in zip(vrs, values):
             full, name, idx = self.by_vr[vr]
-            if math.isfinite(value):
+            meta = self.meta[full]
+            if meta.causality not in ("input", "parameter") or (
+                    initialized and meta.causality == "parameter"):
+                why = ("a parameter cannot be set after initialization"
+                       if meta.causality == "parameter" else f"an {meta.causality} cannot be set"
+                       if meta.causality == "output" else f"a {meta.causality} cannot be set")
+                self._slave.log(f"{name_of}: {full} = {value!r} refused: {why}", Fmi2Status.error)
+            elif math.isfinite(value):
                 self.arrays[name][idx] = value
                 self.invalid.pop(full, None)
             else:
                 self.invalid[full] = value
-                self._slave.log(f"{full} = {value!r} {self.meta[full].unit or ''} refused: "
+                self._slave.log(f"{name_of}: {full} = {value!r} {meta.unit or ''} refused: "
                                 "the value must be finite", Fmi2Status.error)
+
+    def set_fixed(self, kind: str, vrs, values, initialized: bool) -> bool:
+        """Refuse (with an error message) Integer or Boolean parameters set after initialization.
+
+        Returns True when pythonfmu may store the values.
+        """
+        if initialized:
+            names = [v.name for v in self._slave.vars.values() if v.value_reference in set(vrs)]
+            self._slave.log(f"{self._slave.instance_name}: {kind} parameter(s) {', '.join(names)} "
+                            "refused: a fixed parameter cannot be set after initialization",
+                            Fmi2Status.error)
+            return False
+        return True
 
     def bound_problems(self) -> list[str]:
         """Every parameter outside its declared [min, max], plus refused values."""
@@ -432,9 +458,19 @@ class CdprSlave(Fmi2Slave):
 
     @guarded(sticky=False)
     def set_real(self, vrs, values):
-        self.table.set_reals(vrs, values)
+        self.table.set_reals(vrs, values, self.ready)
         if self.ready:
             self._inputs_changed()
+
+    @guarded(sticky=False)
+    def set_integer(self, vrs, values):
+        if self.table.set_fixed("Integer", vrs, values, self.ready):
+            super().set_integer(vrs, values)
+
+    @guarded(sticky=False)
+    def set_boolean(self, vrs, values):
+        if self.table.set_fixed("Boolean", vrs, values, self.ready):
+            super().set_boolean(vrs, values)
 
     @guarded()
     def _get_fmu_state(self):

@@ -29,8 +29,9 @@ def _run(args) -> int:
     summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet)
     metrics = summary.get("metrics", {})
     if summary["status"] != "completed":
-        print(f"error: run stopped: {summary['error']['message']} "
-              f"(partial results in {summary['results_csv']})", file=sys.stderr)
+        kept = (f"{summary['rows_recorded']} rows kept in {summary['results_csv']}"
+                if summary["rows_recorded"] else "no rows were recorded")
+        print(f"error: run stopped: {summary['error']['message']} ({kept})", file=sys.stderr)
         return 1
     print(f"{scenario.name}: RMS |dp| = {metrics.get('rms_norm_mm', float('nan')):.3f} mm, "
           f"RMS dz = {metrics.get('rms_z_mm', float('nan')):.3f} mm "
@@ -54,8 +55,13 @@ def _reproduce(args) -> int:
 def _export(args) -> int:
     from .export import export
     from .scenario import load_scenario
-    written = export(load_scenario(args.scenario), args.out, args.fmus)
+    scenario = load_scenario(args.scenario)
+    written = export(scenario, args.out, args.fmus)
     print(f"wrote {written['ssp']} and {written['osp']}")
+    if scenario.simulation.algorithm != "jacobi":
+        print(f"warning: {args.scenario} uses {scenario.simulation.algorithm} coupling; libcosim, "
+              "fmpy's SSP runner and the FMU container run the exported system with Jacobi "
+              "coupling, which adds a one-step delay (see the README)", file=sys.stderr)
     return 0
 
 
@@ -130,6 +136,12 @@ def main(argv=None) -> int:
         if args.traceback:
             raise
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a file or folder the user named cannot be used
+        if args.traceback:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)

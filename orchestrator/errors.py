@@ -44,6 +44,7 @@ class FmuError(CosimError):
         self.messages = list(messages)
         where = f" at t = {time:.6g} s" if time is not None else ""
         # The message carries the FMU's own error lines; warnings stay in ``messages``.
-        errors = [m for m in self.messages if m.startswith(("[ERROR]", "[FATAL]", "[DISCARD]"))]
+        errors = [" ".join(m.split()) for m in self.messages
+                  if m.startswith(("[ERROR]", "[FATAL]", "[DISCARD]"))]
         logged = f": {' | '.join(errors[-3:])}" if errors else ""
         super().__init__(f"FMU instance '{instance}': {call} failed{where} ({detail}){logged}")

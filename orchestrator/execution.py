@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time as wallclock
 from dataclasses import dataclass, field
 
@@ -47,7 +48,10 @@ def step_count(start: float, stop: float, step: float) -> int:
     """Number of steps n with t0 + n h = stop; an error if stop - t0 is not a multiple of h."""
     if not step > 0.0:
         raise CosimError(f"step size {step!r} s must be > 0")
-    n = round((stop - start) / step)
+    ratio = (stop - start) / step
+    if not math.isfinite(ratio):
+        raise CosimError(f"({stop!r} s - {start!r} s) / {step!r} s is not a finite number of steps")
+    n = round(ratio)
     if n < 1 or abs(start + n * step - stop) > 1e-9 * max(1.0, abs(stop)):
         raise CosimError(f"stop time {stop!r} s is not start time {start!r} s plus a positive "
                          f"whole number of steps of {step!r} s")
@@ -161,12 +165,12 @@ class Execution:
             outcome.status = "failed"
             outcome.error = {"message": str(exc), "instance": exc.instance, "call": exc.call,
                              "time": exc.time, "fmu_log": exc.messages}
-            logger.error("%s", exc)
+            logger.info("run stopped: %s", exc)  # the outcome carries the error to the caller
         except CosimError as exc:
             outcome.status = "failed"
             outcome.error = {"message": str(exc), "instance": None, "call": None,
                              "time": outcome.time}
-            logger.error("%s", exc)
+            logger.info("run stopped: %s", exc)
         finally:
             outcome.wall_time_s = wallclock.perf_counter() - started
             for obs in self.observers:

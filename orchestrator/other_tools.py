@@ -17,8 +17,25 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimError
+from .scenario import Scenario, load_scenario, parse_scenario
 
 _X = [f"x[{i}]" for i in (1, 2, 3)]
+
+
+def jacobi_variant(paper_scenario, stop_time: float = 15.0, **settings) -> Scenario:
+    """A paper scenario switched to Jacobi coupling (how the other tools couple), checked.
+
+    ``settings`` are further ``[simulation]`` keys, such as ``time_grid`` or ``initial_inputs``.
+    """
+    base = load_scenario(paper_scenario)
+    c = base.controller
+    return parse_scenario({
+        "scenario": {"name": base.name},
+        "controller": {"reference_model": c.reference_model, "kp": list(c.kp), "ki": list(c.ki),
+                       "kd": list(c.kd)},
+        "simulation": {"stop_time": stop_time, "step_size": base.simulation.step_size,
+                       "algorithm": "jacobi", **settings}},
+        source=f"{base.source} (as Jacobi)")
 
 
 # --- libcosim -----------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from pathlib import Path
 from . import plotting
 from .errors import CosimError
 from .results import Results
-from .runner import DEFAULT_FMU_FILES, run_scenario
+from .runner import run_scenario
 from .scenario import load_scenario
 
 logger = logging.getLogger(__name__)
@@ -36,12 +36,15 @@ def paper_scenario_dir() -> Path:
 
 
 def ensure_fmus(fmu_dir) -> None:
-    """Build the FMUs into ``fmu_dir`` when one is missing (in a child process, so that the
-    build's imports do not linger in this one)."""
+    """Build the FMUs into ``fmu_dir`` when one is missing or was built from other source.
+
+    The build runs in a child process, so that its imports do not linger in this one.
+    """
+    from components.build import fmus_up_to_date
     fmu_dir = Path(fmu_dir)
-    if all((fmu_dir / f).is_file() for f in DEFAULT_FMU_FILES.values()):
+    if fmus_up_to_date(fmu_dir):
         return
-    logger.info("building the FMUs into %s", fmu_dir)
+    logger.info("building the FMUs into %s (missing or built from other source)", fmu_dir)
     proc = subprocess.run([sys.executable, "-m", "components.build", "--out", str(fmu_dir)],
                           capture_output=True, text=True)
     if proc.returncode != 0:
@@ -67,8 +70,12 @@ def write_table(results: dict, path) -> str:
     for name in STRATEGIES:
         r = results.get(name, {})
         dn = DESIGN_NOTES.get(name, {})
+        label = plotting.LABELS[name]
+        if r.get("status") != "completed":
+            err = r.get("error") or {}
+            label += f" (**run failed at t = {err.get('time')} s; partial**)"
         lines.append(
-            f"| {plotting.LABELS[name]} | {_fmt(r.get('rms_norm_mm'))} | {_fmt(r.get('rms_z_mm'))} "
+            f"| {label} | {_fmt(r.get('rms_norm_mm'))} | {_fmt(r.get('rms_z_mm'))} "
             f"| {_fmt(r.get('max_norm_mm'))} | {_fmt(PAPER.get(name, {}).get('rms_norm_mm'))} "
             f"| {_fmt(dn.get('rms_norm_mm'))} / {_fmt(dn.get('rms_z_mm'))} |")
     text = "\n".join(lines) + "\n"
@@ -107,7 +114,7 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None) -> dict:
         if run["status"] != "completed":
             entry["error"] = run["error"]
         results[name] = entry
-        if Path(run["results_csv"]).exists():
+        if run["status"] == "completed":  # the figures show complete runs only
             series[name] = Results.from_csv(run["results_csv"])
     first = runs[STRATEGIES[0]]
     summary = {"results": results, "paper": PAPER, "design_notes": DESIGN_NOTES,

@@ -78,7 +78,10 @@ def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = T
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "results.csv"
     execution = prepare(scenario, fmu_dir, csv_path, progress)
+    for stale in (csv_path, out_dir / "summary.json"):  # never report an earlier run's rows
+        stale.unlink(missing_ok=True)
     outcome = execution.run()
+    rows = execution.observers[0].rows
     summary = {"scenario": scenario.name, "source": scenario.source,
                "reference_model": scenario.controller.reference_model,
                "gains": {"kp": scenario.controller.kp, "ki": scenario.controller.ki,
@@ -86,11 +89,9 @@ def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = T
                "algorithm": scenario.simulation.algorithm,
                "step_size_s": scenario.simulation.step_size,
                "stop_time_s": scenario.simulation.stop_time,
-               "fmus": execution.system.fmus, "results_csv": str(csv_path)}
+               "fmus": execution.system.fmus, "results_csv": str(csv_path), "rows_recorded": rows}
     summary.update(outcome.as_dict())
-    if csv_path.exists():
-        results = Results.from_csv(csv_path)
-        if len(results):
-            summary["metrics"] = error_metrics(results)
+    if rows:
+        summary["metrics"] = error_metrics(Results.from_csv(csv_path))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

@@ -42,22 +42,30 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised only on Python 3.10
     import tomli as tomllib
 
-from .errors import ScenarioError
-from .system import DEFAULT_ORDER
+from components.physics.params import PAPER_GAINS
+from components.physics.reference import REFERENCE_MODELS
 
-REFERENCE_MODELS = ("rigid", "elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
-ALGORITHM_NAMES = ("gauss-seidel", "jacobi")
+from .algorithms import ALGORITHMS, Jacobi
+from .errors import CosimError, ScenarioError
+from .execution import Execution, step_count
+from .system import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS, DEFAULT_ORDER
+
+ALGORITHM_NAMES = tuple(ALGORITHMS)
 #: Settings that match other tools: libcosim counts time in integer nanoseconds; fmpy's SSP
 #: runner starts every connected input at 0.0.
-TIME_GRIDS = ("exact", "nanoseconds")
-INITIAL_INPUTS = ("resolved", "zero")
+TIME_GRIDS = Execution.TIME_GRIDS
+INITIAL_INPUTS = Jacobi.INITIAL_INPUTS
+#: The paper's gains of each reference model (the open-loop reading uses the elasto-dynamic ones).
+MODEL_GAINS = {"rigid": PAPER_GAINS["rigid"], "elasto_static": PAPER_GAINS["elasto_static"],
+               "elasto_dynamic": PAPER_GAINS["elasto_dynamic"],
+               "elasto_dynamic_open_loop": PAPER_GAINS["elasto_dynamic"]}
 ROLE_NAMES = DEFAULT_ORDER
 
 #: Variables always recorded: what the paper's figures need (all part of the role interfaces).
 DEFAULT_RECORD = tuple(
     [("reference", f"x_rg[{i}]") for i in (1, 2, 3)] + [("plant", f"x[{i}]") for i in (1, 2, 3)]
     + [("reference", f"q_ref[{i}]") for i in (1, 2, 3)] + [("plant", f"q[{i}]") for i in (1, 2, 3)]
-    + [("pid", f"zeta_m[{i}]") for i in (1, 2, 3)]
+    + [("pid", f"zeta_m[{i}]") for i in (1, 2, 3)] + [("plant", f"zeta[{i}]") for i in (1, 2, 3)]
 )
 #: Recorded as well when the FMU has them (ours do; a replacement FMU need not).
 OPTIONAL_RECORD = tuple(
@@ -67,12 +75,15 @@ OPTIONAL_RECORD = tuple(
 
 @dataclass(frozen=True)
 class Controller:
-    """Reference model and PID gains (one value per winch)."""
+    """Reference model and PID gains (one value per winch).
+
+    Gains the scenario leaves out are the paper's gains for its reference model.
+    """
 
     reference_model: str = "rigid"
-    kp: tuple = (3.0, 3.0, 3.0)
-    ki: tuple = (1.5, 1.5, 1.5)
-    kd: tuple = (1.5, 1.5, 1.5)
+    kp: tuple = (PAPER_GAINS["rigid"][0],) * 3
+    ki: tuple = (PAPER_GAINS["rigid"][1],) * 3
+    kd: tuple = (PAPER_GAINS["rigid"][2],) * 3
     gains_given: bool = False  # the scenario set kp, ki or kd itself
 
 
@@ -215,7 +226,8 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
         _fail(src, "[controller] reference_model",
               f"'{model}' is not allowed; allowed values: {', '.join(REFERENCE_MODELS)}")
     gains = {k: v for k, v in ctrl.items() if k != "reference_model"}
-    controller = Controller(reference_model=model, gains_given=bool(gains), **gains)
+    defaults = dict(zip(("kp", "ki", "kd"), ((g,) * 3 for g in MODEL_GAINS[model])))
+    controller = Controller(reference_model=model, gains_given=bool(gains), **{**defaults, **gains})
 
     sim = typed["simulation"]
     algorithm = sim.get("algorithm", "gauss-seidel")
@@ -227,10 +239,12 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
         _fail(src, "[simulation] step_size", f"{step!r} s is not allowed; it must be > 0")
     start = sim.get("start_time", Simulation.start_time)
     stop = sim.get("stop_time", Simulation.stop_time)
-    n = round((stop - start) / step)
-    if n < 1 or abs(start + n * step - stop) > 1e-9 * max(1.0, abs(stop)):
-        _fail(src, "[simulation] stop_time", f"{stop!r} s must be start_time ({start!r} s) plus "
-              f"a positive whole number of steps of {step!r} s")
+    try:
+        n = step_count(start, stop, step)
+    except CosimError as exc:
+        _fail(src, "[simulation] stop_time", str(exc))
+    if n > 10**9:
+        _fail(src, "[simulation] step_size", f"{n} steps of {step!r} s is more than 1e9 steps")
     record = []
     for item in sim.get("record", []):
         inst, dot, name = item.partition(".")
@@ -247,6 +261,12 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     if initial_inputs not in INITIAL_INPUTS:
         _fail(src, "[simulation] initial_inputs",
               f"'{initial_inputs}' is not allowed; allowed values: {', '.join(INITIAL_INPUTS)}")
+    if time_grid == "nanoseconds":
+        for key, value in (("step_size", step), ("start_time", start)):
+            ns = value * 1e9
+            if abs(ns - round(ns)) > 1e-6 * max(1.0, abs(ns)) or (key == "step_size" and round(ns) < 1):
+                _fail(src, f"[simulation] {key}", f"{value!r} s is not a whole number of "
+                      "nanoseconds, which time_grid = \"nanoseconds\" needs")
     if initial_inputs != "resolved" and algorithm != "jacobi":
         _fail(src, "[simulation] initial_inputs", "only the jacobi algorithm takes "
               f"'{initial_inputs}'; Gauss-Seidel always propagates the values of t0")
@@ -329,14 +349,28 @@ def fmu_parameters(scenario: Scenario, variables_of: dict) -> dict:
     robot_hits = set()
     for name, value in scenario.robot.items():
         for inst in ("reference", "plant"):
-            if name in variables_of.get(inst, {}):
+            if name in variables_of.get(inst, {}) and (inst, name) not in (
+                    (c.target, c.target_var) for c in DEFAULT_INIT_COUPLINGS):
                 out[inst][name] = value
                 robot_hits.add(name)
     for name in scenario.robot:
         if name not in robot_hits:
             _fail(src, f"[robot] {name}", "no FMU has a parameter of this name; the robot table "
                   "sets parameters of the reference and plant FMUs")
+    reserved = {}
+    for c in DEFAULT_INIT_COUPLINGS:
+        reserved[(c.target, c.target_var)] = (f"is set at initialization from {c.source}."
+                                              f"{c.source_var}, so that the run starts at rest")
+    for c in DEFAULT_CONNECTIONS:
+        reserved[(c.target, c.target_var)] = f"is a connected input, set from {c.source}.{c.source_var}"
+    for inst in ("pid", "reference"):
+        for name in (f"{g}[{i}]" for g in ("Kp", "Ki", "Kd") for i in (1, 2, 3)):
+            reserved[(inst, name)] = "is set by [controller] kp, ki, kd"
+    reserved[("reference", "model")] = "is set by [controller] reference_model"
     for inst, table in scenario.parameters.items():
+        for name in table:
+            if (inst, name) in reserved:
+                _fail(src, f"[parameters.{inst}] {name}", reserved[(inst, name)])
         out[inst].update(table)
 
     for inst, table in out.items():
@@ -377,9 +411,13 @@ def recorded_variables(scenario: Scenario, variables_of: dict) -> list[tuple[str
     out = list(DEFAULT_RECORD)
     out += [(i, n) for i, n in OPTIONAL_RECORD if n in variables_of.get(i, {})]
     for inst, name in scenario.simulation.record:
-        if name not in variables_of.get(inst, {}):
+        var = variables_of.get(inst, {}).get(name)
+        if var is None:
             _fail(scenario.source, "[simulation] record",
                   f"FMU instance '{inst}' has no variable '{name}'")
+        if var.type != "Real":
+            _fail(scenario.source, "[simulation] record",
+                  f"'{inst}.{name}' is {var.type}; only Real variables can be recorded")
         if (inst, name) not in out:
             out.append((inst, name))
     return out

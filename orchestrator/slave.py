@@ -9,6 +9,7 @@ import collections
 import logging
 import shutil
 import tempfile
+import weakref
 from ctypes import byref
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,45 @@ from .errors import CosimError, FmuError
 
 logger = logging.getLogger(__name__)
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+_LEVELS = {0: logging.DEBUG, 1: logging.WARNING}
+
+#: Live adapters by instance name: FMU log messages are routed by the name they carry.
+_ADAPTERS: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+_CALLBACKS = None
+
+
+def _dispatch(env, instance, status, category, message):
+    name = (instance or b"").decode("utf-8", "replace")
+    category = (category or b"").decode("utf-8", "replace")
+    message = (message or b"").decode("utf-8", "replace")
+    adapter = _ADAPTERS.get(name)
+    if adapter is not None:
+        adapter._on_log(int(status), category, message)
+    else:
+        logging.getLogger("orchestrator.fmu").log(_LEVELS.get(int(status), logging.ERROR),
+                                                  "%s: %s", name, message)
+
+
+def _shared_callbacks():
+    """One callback structure for every instance.
+
+    fmpy's varargs-formatting logger proxy keeps a single Python logger for the whole process,
+    so one structure per instance would send every message to the last instance created. The
+    shared logger routes each message by the instance name the FMU passes with it.
+    """
+    global _CALLBACKS
+    if _CALLBACKS is None:
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(_dispatch)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(callbacks))
+        except Exception:  # the proxy only formats varargs; messages still arrive without it
+            logger.debug("fmpy logger proxy unavailable", exc_info=True)
+        _CALLBACKS = callbacks
+    return _CALLBACKS
 
 
 class FmuFile:
@@ -89,27 +129,17 @@ class SlaveAdapter:
                                 instanceName=name)
         self._log = collections.deque(maxlen=50)
         self._pylog = logging.getLogger(f"orchestrator.fmu.{name}")
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(self._callbacks))
-        except Exception:  # the proxy only formats varargs; messages still arrive without it
-            logger.debug("fmpy logger proxy unavailable", exc_info=True)
+        self._callbacks = _shared_callbacks()
+        _ADAPTERS[name] = self
         self.time: float | None = None
         self.instantiated = False
 
     # --- logging -------------------------------------------------------------------------
-    def _on_log(self, env, instance, status, category, message):
-        record = LogRecord(self.name, int(status), (category or b"").decode("utf-8", "replace"),
-                           (message or b"").decode("utf-8", "replace"))
+    def _on_log(self, status: int, category: str, message: str):
+        record = LogRecord(self.name, status, category, message)
         if record.status >= 1:
             self._log.append(record)
-        level = logging.DEBUG if record.status == 0 else (
-            logging.WARNING if record.status == 1 else logging.ERROR)
-        self._pylog.log(level, "%s", record.message)
+        self._pylog.log(_LEVELS.get(record.status, logging.ERROR), "%s", record.message)
 
     def drain_log(self) -> list[str]:
         """Messages of warning level or worse since the last call, oldest first."""

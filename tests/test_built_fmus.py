@@ -20,10 +20,28 @@ from orchestrator.compliance import check_fmu
 NAMES = ("CdprReference", "CdprPid", "CdprPlant")
 
 
+def _shared_callbacks():
+    """One logger for all instances, routing by instance name: fmpy's varargs proxy keeps a
+    single Python logger per process."""
+    if Raw.callbacks is None:
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(
+            lambda env, inst, status, cat, msg: Raw.by_name[inst.decode()].log.append(
+                (status, msg.decode())))
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(byref(cb))
+        Raw.callbacks = cb
+    return Raw.callbacks
+
+
 class Raw:
     """One FMU instance driven through fmpy's FMU2Slave, with its log collected."""
 
     _dirs: dict = {}
+    by_name: dict = {}
+    callbacks = None
 
     def __init__(self, path, name):
         self.md = read_model_description(str(path))
@@ -31,13 +49,8 @@ class Raw:
             Raw._dirs[str(path)] = extract(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.log = []
-        self.cb = fmi2CallbackFunctions()
-        self.cb.logger = fmi2CallbackLoggerTYPE(
-            lambda env, inst, status, cat, msg: self.log.append((status, msg.decode())))
-        self.cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy
-        addLoggerProxy(byref(self.cb))
+        Raw.by_name[name] = self
+        self.cb = _shared_callbacks()
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=Raw._dirs[str(path)],
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self.cb, loggingOn=True)

@@ -272,6 +272,39 @@ def test_outputs_are_computed_in_initialization_mode():
     assert get(plant, "x[3]") < x3
 
 
+def test_parameters_and_outputs_cannot_be_set_after_initialization():
+    """A fixed parameter set in step mode would silently come into force at the next state
+    restore; pythonfmu itself does not check. Refused, with a message, and state round trips
+    stay identities."""
+    pid = make(CdprPid)
+    pid.exit_initialization_mode()
+    setn(pid, {"q_ref[1]": 0.1})
+    before = get(pid, "zeta_m[1]")
+    setn(pid, {"Kp[1]": 100.0})
+    setn(pid, {"zeta_m[2]": 5.0})
+    log = messages(pid)
+    assert any("Kp[1] = 100.0 refused: a parameter cannot be set after initialization" in m for _, m in log)
+    assert any("zeta_m[2] = 5.0 refused: an output cannot be set" in m for _, m in log)
+    pid._set_fmu_state(pid._get_fmu_state())
+    assert get(pid, "zeta_m[1]") == before
+    ref = make(CdprReference)
+    ref.exit_initialization_mode()
+    setn(ref, {"model": 2})
+    assert any("Integer parameter(s) model refused" in m for _, m in messages(ref))
+
+
+def test_the_predictors_start_at_the_start_time():
+    ref = make(CdprReference, model=2)
+    ref.setup_experiment(5.0)
+    ref.exit_initialization_mode()
+    x_model = [get(ref, f"x_model[{i}]") for i in (1, 2, 3)]
+    x_rg = [get(ref, f"x_rg[{i}]") for i in (1, 2, 3)]
+    # At rest at t0 the cables carry the rigid tensions of t0, which include m a_rg(t0): the
+    # predicted pose is within the small dynamic stretch of x_rg(t0), not at x_rg(0) ~ 1 m away.
+    assert max(abs(a - b) for a, b in zip(x_model, x_rg)) < 5e-3
+    assert ref.do_step(5.0, 1e-3)
+
+
 def test_an_unexpected_exception_never_leaves_the_slave():
     """pythonfmu turns an escaping exception into fmi2Fatal and may crash the host later."""
     plant = initialized_plant()

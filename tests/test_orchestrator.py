@@ -6,6 +6,8 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -115,9 +117,11 @@ def test_halving_the_step_moves_the_result_less_each_time(tmp_path, fmu_dir):
     assert all(len(x) == len(t_common) for x in xs.values())
     d1 = np.max(np.abs(xs[2e-3] - xs[1e-3]))
     d2 = np.max(np.abs(xs[1e-3] - xs[5e-4]))
-    assert d2 < d1, (d1, d2)
+    # Holding the torque over a step is a first-order error in h: each halving should halve
+    # the change (measured: 5.0e-5 m, then 2.6e-5 m).
+    assert 0.4 < d2 / d1 < 0.65, (d1, d2)
     rms = {h: r[0]["metrics"]["rms_norm_mm"] for h, r in runs.items()}
-    assert abs(rms[1e-3] - rms[5e-4]) < abs(rms[2e-3] - rms[1e-3])
+    assert 0.4 < abs(rms[1e-3] - rms[5e-4]) / abs(rms[2e-3] - rms[1e-3]) < 0.65, rms
 
 
 def test_fmus_are_extracted_once_and_cleaned_up(tmp_path, fmu_dir):
@@ -193,6 +197,15 @@ def test_paper_results_match_the_golden_values(reproduced):
             assert summary["results"][name][key] == pytest.approx(value, rel=1e-6), (name, key)
 
 
+def test_paper_results_match_the_design_notes_independent_implementation(reproduced):
+    """Design notes §7: an independent implementation with the same set-up, to its printed digits."""
+    from orchestrator.reproduce import DESIGN_NOTES
+    _, summary = reproduced
+    for name, metrics in DESIGN_NOTES.items():
+        for key, value in metrics.items():
+            assert abs(summary["results"][name][key] - value) <= 0.005, (name, key)
+
+
 def test_paper_scenario_files_carry_the_paper_gains():
     for name, (kp, ki, kd) in MODEL_GAINS.items():
         s = load_scenario(paper_scenario_dir() / f"{name}.toml")
@@ -232,14 +245,75 @@ def test_bad_scenarios_name_the_file_and_key(tmp_path, text, message):
     ({"parameters": {"plant": {"m": "heavy"}}}, "is Real; got str"),
     ({"parameters": {"plant": {"m": -2.0}}}, "-2.0 is below its minimum"),
     ({"parameters": {"plant": {"x[1]": 2.0}}}, "only parameters and inputs can be set"),
-    ({"parameters": {"reference": {"model": 1.5}}}, "is Integer; got float"),
+    ({"parameters": {"pid": {"limit_torque": 1}}}, "is Boolean; got int"),
     ({"robot": {"stiffness": 1.0}}, "[robot] stiffness: no FMU has a parameter"),
     ({"simulation": {"record": ["plant.nothing"]}}, "has no variable 'nothing'"),
+    ({"simulation": {"record": ["reference.model"]}}, "'reference.model' is Integer; only Real"),
+    ({"parameters": {"plant": {"q_init[1]": 0.1}}}, "is set at initialization from reference.q_ref[1]"),
+    ({"parameters": {"plant": {"zeta[2]": 1.0}}}, "is a connected input, set from pid.zeta_m[2]"),
+    ({"parameters": {"reference": {"model": 0}}}, "is set by [controller] reference_model"),
+    ({"parameters": {"pid": {"Kp[1]": 1.0}}}, "is set by [controller] kp, ki, kd"),
 ])
 def test_bad_scenario_variables_are_reported_before_running(tmp_path, fmu_dir, extra, message):
     data = {"simulation": {"stop_time": 0.01, **extra.pop("simulation", {})}, **extra}
     with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
         prepare(parse_scenario(data, source="s.toml"), fmu_dir, tmp_path / "r.csv", progress=False)
+
+
+def test_gains_default_to_the_papers_for_the_chosen_model():
+    s = parse_scenario({"controller": {"reference_model": "elasto_dynamic_open_loop"}})
+    assert (s.controller.kp, s.controller.ki, s.controller.kd) == ((0.33,) * 3, (0.16,) * 3, (0.15,) * 3)
+    s = parse_scenario({"controller": {"reference_model": "elasto_static", "kp": 1.0}})
+    assert s.controller.kp == (1.0,) * 3 and s.controller.ki == (0.2,) * 3
+
+
+def test_nanosecond_grid_needs_whole_nanoseconds():
+    with pytest.raises(ScenarioError, match="whole number of nanoseconds"):
+        parse_scenario({"simulation": {"step_size": 1.5e-10, "stop_time": 1.5e-9,
+                                       "time_grid": "nanoseconds", "algorithm": "jacobi"}})
+    with pytest.raises(ScenarioError, match="more than 1e9 steps"):
+        parse_scenario({"simulation": {"step_size": 1e-6, "stop_time": 1e4}})
+
+
+def test_a_failing_reference_is_named_with_its_reason(tmp_path, fmu_dir):
+    """The reference is not the last instance: its messages must still reach its own name."""
+    scen = scenario("elasto_static", stop=15.0, parameters={"reference": {"R_helix": 0.95,
+                                                                         "cond_max": 1e9}})
+    summary, res = run(tmp_path, scen, fmu_dir)
+    assert summary["status"] == "failed"
+    err = summary["error"]
+    assert err["instance"] == "reference" and err["call"] == "fmi2DoStep"
+    assert "below tau_min" in err["message"] and "tau_rg[" in err["message"]
+    assert summary["rows_recorded"] == len(res) == summary["steps"] + 1
+
+
+def test_an_initialization_error_names_the_fmu_that_failed(tmp_path, fmu_dir):
+    scen = scenario("elasto_static", stop=1.0, parameters={"reference": {"R_helix": 3.0,
+                                                                        "cond_max": 1e9}})
+    summary = run_scenario(scen, tmp_path / "init", fmu_dir, progress=False)
+    err = summary["error"]
+    assert err["instance"] == "reference" and err["call"] == "fmi2ExitInitializationMode"
+    assert "initialization failed" in err["message"] and "tau_rg[2]" in err["message"]
+    assert summary["rows_recorded"] == 0 and "metrics" not in summary
+
+
+def test_a_failed_run_never_reports_an_earlier_runs_rows(tmp_path, fmu_dir):
+    out = tmp_path / "same"
+    good = run_scenario(scenario("elasto_static", stop=0.2), out, fmu_dir, progress=False)
+    assert good["rows_recorded"] == 201
+    bad = run_scenario(scenario("elasto_static", stop=0.2, parameters={"reference": {
+        "R_helix": 3.0, "cond_max": 1e9}}), out, fmu_dir, progress=False)
+    assert bad["status"] == "failed" and bad["rows_recorded"] == 0 and "metrics" not in bad
+    assert not (out / "results.csv").exists()
+
+
+def test_cli_reports_an_unusable_output_folder_in_one_line(tmp_path, fmu_dir):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    proc = cli("run", str(paper_scenario_dir() / "rigid.toml"), "--out", str(blocker),
+               "--fmus", str(fmu_dir), "--quiet")
+    assert proc.returncode == 1 and proc.stderr.startswith("error: ")
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
 def test_robot_table_sets_plant_and_reference(tmp_path, fmu_dir):
@@ -293,7 +367,7 @@ def cli(*args, cwd=None):
                           text=True, cwd=cwd or REPO, timeout=300)
 
 
-@pytest.mark.parametrize("command", [[], ["build"], ["run"], ["reproduce"], ["check"]])
+@pytest.mark.parametrize("command", [[], ["build"], ["run"], ["reproduce"], ["check"], ["export"]])
 def test_every_command_has_help(command):
     proc = cli(*command, "--help")
     assert proc.returncode == 0 and "usage: cdpr-cosim" in proc.stdout
@@ -331,8 +405,31 @@ def test_cli_failed_run_exits_non_zero_and_says_where(tmp_path, fmu_dir, failing
     scen.write_text(f"[fmus]\nplant = {str(failing_plant)!r}\n[simulation]\nstop_time = 1.0\n")
     proc = cli("run", str(scen), "--out", str(tmp_path / "o"), "--fmus", str(fmu_dir), "--quiet")
     assert proc.returncode == 1
-    assert "t = 0.5 s" in proc.stderr and "partial results in" in proc.stderr
-    assert "Traceback" not in proc.stderr
+    assert "t = 0.5 s" in proc.stderr and "501 rows kept in" in proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_results_round_trip_through_csv(tmp_path, fmu_dir):
+    _, res = run(tmp_path, scenario("elasto_static", stop=0.05), fmu_dir)
+    res.to_csv(tmp_path / "copy.csv")
+    again = Results.from_csv(tmp_path / "copy.csv")
+    assert list(again.columns) == list(res.columns)
+    for name in res.columns:
+        np.testing.assert_array_equal(again[name], res[name])
+
+
+def test_reproduce_rebuilds_fmus_built_from_other_source(tmp_path, fmu_dir):
+    from components.build import FINGERPRINT_MEMBER, fmus_up_to_date
+    from orchestrator.reproduce import ensure_fmus
+    assert fmus_up_to_date(fmu_dir)
+    stale = tmp_path / "fmus"
+    shutil.copytree(fmu_dir, stale)
+    with zipfile.ZipFile(stale / "CdprPid.fmu", "a") as z, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "Duplicate name": the later member wins on read
+        z.writestr(FINGERPRINT_MEMBER, "an older build")
+    assert not fmus_up_to_date(stale)
+    ensure_fmus(stale)
+    assert fmus_up_to_date(stale)
 
 
 def test_scenario_dataclasses_are_frozen():

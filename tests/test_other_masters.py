@@ -34,10 +34,9 @@ from orchestrator.export import export, resolve
 from orchestrator.reproduce import paper_scenario_dir
 from orchestrator.results import Results
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario, parse_scenario
 
-from orchestrator.other_tools import (build_container, fmpy_ssp_parameter_set, run_container,
-                                      run_fmpy_ssp, run_libcosim)
+from orchestrator.other_tools import (build_container, fmpy_ssp_parameter_set, jacobi_variant,
+                                      run_container, run_fmpy_ssp, run_libcosim)
 
 pytest.importorskip("libcosimpy")  # in the test extra on Python 3.11 to 3.14 (its wheels)
 
@@ -51,14 +50,7 @@ TOL = 1e-9  # m
 
 def jacobi_scenario(name, stop=STOP, **settings):
     """A paper scenario switched to Jacobi coupling with the given settings."""
-    base = load_scenario(paper_scenario_dir() / f"{name}.toml")
-    c = base.controller
-    return parse_scenario({
-        "scenario": {"name": name},
-        "controller": {"reference_model": c.reference_model, "kp": list(c.kp), "ki": list(c.ki),
-                       "kd": list(c.kd)},
-        "simulation": {"stop_time": stop, "step_size": H, "algorithm": "jacobi", **settings}},
-        source=f"<{name} jacobi>")
+    return jacobi_variant(paper_scenario_dir() / f"{name}.toml", stop, **settings)
 
 
 def ours(tmp, fmu_dir, name, stop=STOP, **settings):
@@ -75,14 +67,11 @@ def exported(tmp_path_factory, fmu_dir):
 
 
 # --- the exported files ------------------------------------------------------------------------
-def test_export_writes_valid_ssp_and_osp(exported):
-    """SSP 1.0 against fmpy's copy of the schema; OSP against the schema in ../shared (libcosim
-    validates the file against its own embedded copy too, when the tests below load it)."""
+def test_export_writes_a_valid_ssp(exported):
+    """SSP 1.0, against the copy of the schema that ships with fmpy."""
     import fmpy
-    assert OSP_XSD.is_file(), f"OSP schema not found at {OSP_XSD}: shared/ must lie beside the clone"
     ssd_schema = etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" /
                                           "SystemStructureDescription.xsd"))
-    osp_schema = etree.XMLSchema(file=str(OSP_XSD))
     for name, written in exported.items():
         with zipfile.ZipFile(written["ssp"]) as z:
             names = set(z.namelist())
@@ -90,10 +79,19 @@ def test_export_writes_valid_ssp_and_osp(exported):
         assert {"resources/CdprReference.fmu", "resources/CdprPid.fmu",
                 "resources/CdprPlant.fmu"} <= names
         assert ssd_schema.validate(ssd), ssd_schema.error_log
-        osp = etree.parse(written["osp"])
-        assert osp_schema.validate(osp), osp_schema.error_log
         for fmu in ("CdprReference.fmu", "CdprPid.fmu", "CdprPlant.fmu"):
             assert (Path(written["osp"]).parent / fmu).is_file()
+
+
+def test_export_writes_a_valid_osp_structure(exported):
+    """Against the OSP schema in ../shared, which is not one of this project's files: without it
+    (a clone on its own) this test is skipped; libcosim still validates the file against its
+    embedded copy of the schema when the tests below load it."""
+    if not OSP_XSD.is_file():
+        pytest.skip(f"OSP schema not at hand: {OSP_XSD} (shared/ beside the clone)")
+    osp_schema = etree.XMLSchema(file=str(OSP_XSD))
+    for written in exported.values():
+        assert osp_schema.validate(etree.parse(written["osp"])), osp_schema.error_log
 
 
 def test_export_writes_resolved_values_as_plain_numbers(exported, fmu_dir):
@@ -172,10 +170,17 @@ def test_fmpy_ssp_matches_our_jacobi_master(exported, tmp_path, fmu_dir, name):
     assert np.max(np.abs(default - mine)) > 1e-6  # the zero start is a real difference
 
 
+def _fmpy_is_0332():
+    import fmpy
+    if fmpy.__version__ != "0.3.32":
+        pytest.skip(f"documents fmpy 0.3.32's SSP runner; this is fmpy {fmpy.__version__}")
+
+
 def test_fmpy_ssp_time_grid_is_a_running_sum(exported):
     """Shown, and worked around above by stop - h/2: the loop runs while t < stop with t += h, so
     2000 steps of 1 ms end just short of 2 s and a 2001st step is taken (15 s gives 15 001);
     every row is stamped with its step's start time."""
+    _fmpy_is_0332()
     from fmpy.ssp.simulation import simulate_ssp
     ssp = exported["elasto_static"]["ssp"]
     res = simulate_ssp(ssp, stop_time=2.0, step_size=H, parameter_set=fmpy_ssp_parameter_set(ssp))
@@ -186,6 +191,7 @@ def test_fmpy_ssp_time_grid_is_a_running_sum(exported):
 
 def test_fmpy_ssp_ignores_parameter_bindings(exported):
     """Without parameter_set, the SSD's bindings are not applied: the plant starts at q = 0."""
+    _fmpy_is_0332()
     from fmpy.ssp.simulation import simulate_ssp
     res = simulate_ssp(exported["elasto_static"]["ssp"], stop_time=0.0015, step_size=1e-3)
     assert abs(res["plant.q[1]"][0]) < 0.01  # instead of q_init[1] = 0.172 rad
@@ -194,6 +200,7 @@ def test_fmpy_ssp_ignores_parameter_bindings(exported):
 def test_fmpy_ssp_miswires_an_unconnected_input_connector(exported, tmp_path):
     """Why the export declares only connected inputs: fmpy 0.3.32 feeds a declared but
     unconnected input from the source of the input declared before it."""
+    _fmpy_is_0332()
     from fmpy.ssp.simulation import simulate_ssp
     ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}

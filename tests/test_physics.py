@@ -38,8 +38,11 @@ def test_helix_start_end_and_peaks(helix):
     assert speed.max() == pytest.approx(np.sqrt(0.25 + 0.01) * np.pi / 2, rel=1e-6)
     assert round(speed.max(), 3) == 0.801
     assert round(accel.max(), 3) == 1.234
-    np.testing.assert_allclose(traj[0, 1:], 0.0, atol=1e-15)
+    np.testing.assert_allclose(traj[0, 1:3], 0.0, atol=1e-15)  # starts at rest...
     np.testing.assert_allclose(traj[-1, 1:3], 0.0, atol=1e-12)
+    # ...with the quintic's jerk step: d3 t_a/dt3 = 6 a_3 / t_sim^3 along the helix tangent
+    jerk0 = 6 * 40 * np.pi / 15.0 ** 3
+    np.testing.assert_allclose(traj[0, 3], [0.0, 0.5 * jerk0, 0.1 * jerk0], atol=1e-15)
 
 
 @pytest.mark.parametrize("t", [0.7, 4.3, 7.5, 11.2, 14.6])
@@ -112,7 +115,7 @@ def test_energy_is_conserved_with_the_winches_held(robot):
     coarse = _energy_drift(p, y0, u, 2e-3, 2.0)
     fine = _energy_drift(p, y0, u, 1e-3, 2.0)
     assert fine < 1e-7 * kinetic
-    assert coarse / fine > 4.0  # the drift is truncation error, and it shrinks with h
+    assert coarse / fine > 10.0  # truncation error: it shrinks steeply with h (measured: 30x)
 
 
 def test_energy_balance_with_moving_winches(robot):

@@ -191,9 +191,9 @@ def _predicted_correction(ff: FeedForward, x_ed: np.ndarray, v_ed: np.ndarray,
 PREDICTOR_STATES = N_STATES + 3
 
 
-def predictor_initial_state(rp: ReferenceParams) -> np.ndarray:
-    """Predictor at rest: winches at the elasto-static q_ref(0), EE at static equilibrium."""
-    ff = feed_forward(0.0, rp)
+def predictor_initial_state(rp: ReferenceParams, t0: float = 0.0) -> np.ndarray:
+    """Predictor at rest: winches at the elasto-static q_ref(t0), EE at static equilibrium."""
+    ff = feed_forward(t0, rp)
     q_es, _ = elasto_static_reference(ff, rp.robot)
     z = np.zeros(PREDICTOR_STATES)
     z[:N_STATES] = rest_state(q_es, rp.robot, rp.f_ext)
@@ -237,29 +237,9 @@ def _open_loop_floats(t, s, f_ext, P, helix_params):
     return [s[3], s[4], s[5], a[0], a[1], a[2]], tau
 
 
-def open_loop_rhs(t: float, s: np.ndarray, u: np.ndarray,
-                  rp: ReferenceParams) -> tuple[np.ndarray, np.ndarray]:
-    """EE on elastic cables whose unstretched lengths follow l_rg(t) = L(x_rg(t)).
-
-    Parameters
-    ----------
-    t : float
-        Time [s].
-    s : ndarray, shape (6,)
-        EE position [m] and velocity [m/s].
-    u : ndarray, shape (3,)
-        External force on the EE [N].
-    rp : ReferenceParams
-        Robot model and trajectory.
-    """
-    ds, tau = _open_loop_floats(t, np.asarray(s, dtype=float).tolist(),
-                                np.asarray(u, dtype=float).tolist(), rp.robot.floats, rp.helix)
-    return np.array(ds), np.array(tau)
-
-
-def open_loop_initial_state(rp: ReferenceParams) -> np.ndarray:
-    """Open-loop model at rest: EE at the static equilibrium of the cable lengths l_rg(0)."""
-    ff = feed_forward(0.0, rp)
+def open_loop_initial_state(rp: ReferenceParams, t0: float = 0.0) -> np.ndarray:
+    """Open-loop model at rest: EE at the static equilibrium of the cable lengths l_rg(t0)."""
+    ff = feed_forward(t0, rp)
     s = np.zeros(OPEN_LOOP_STATES)
     s[0:3] = static_equilibrium(ff.lengths, rp.robot, rp.f_ext)
     return s
@@ -273,12 +253,12 @@ def open_loop_step(t: float, s: np.ndarray, h: float, rp: ReferenceParams) -> np
 
 
 # --- dispatch -------------------------------------------------------------------------------
-def initial_model_state(model: int, rp: ReferenceParams) -> np.ndarray:
-    """Internal state of the selected reference model at t = 0 (empty for the static ones)."""
+def initial_model_state(model: int, rp: ReferenceParams, t0: float = 0.0) -> np.ndarray:
+    """Internal state of the selected reference model at rest at t0 (empty for the static ones)."""
     if model == ELASTO_DYNAMIC:
-        return predictor_initial_state(rp)
+        return predictor_initial_state(rp, t0)
     if model == ELASTO_DYNAMIC_OPEN_LOOP:
-        return open_loop_initial_state(rp)
+        return open_loop_initial_state(rp, t0)
     return np.zeros(0)
 
 

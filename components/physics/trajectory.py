@@ -22,7 +22,7 @@ def helix_angle(t: float, p: HelixParams) -> tuple[float, float, float, float]:
     a, _, _, _, T = p.floats
     s = t / T
     value_at = lambda s: a[0] + s * (a[1] + s * (a[2] + s * (a[3] + s * (a[4] + s * a[5]))))  # noqa: E731
-    if s <= 0.0 or s >= 1.0:
+    if s < 0.0 or s > 1.0:  # held before and after the trajectory
         return value_at(min(max(s, 0.0), 1.0)), 0.0, 0.0, 0.0
     d1 = a[1] + s * (2 * a[2] + s * (3 * a[3] + s * (4 * a[4] + s * 5 * a[5])))
     d2 = 2 * a[2] + s * (6 * a[3] + s * (12 * a[4] + s * 20 * a[5]))
