@@ -26,10 +26,8 @@ import numpy as np
 from components.physics import closed_loop, geometry, params, trajectory
 from orchestrator.reproduce import STRATEGIES, ensure_fmus, paper_scenario_dir
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.scenario import MODEL_GAINS, load_scenario
 
-GAINS = {"rigid": "rigid", "elasto_static": "elasto_static", "elasto_dynamic": "elasto_dynamic",
-         "elasto_dynamic_open_loop": "elasto_dynamic"}
 
 
 def cosim_once(name: str, fmu_dir: Path, out: Path) -> float:
@@ -43,7 +41,7 @@ def cosim_once(name: str, fmu_dir: Path, out: Path) -> float:
 def in_process_once(name: str) -> float:
     helix = params.HelixParams()
     l0 = geometry.cable_vectors(trajectory.start_point(helix), np.array(params.DEFAULT_EXIT_POINTS))[0]
-    kp, ki, kd = params.PAPER_GAINS[GAINS[name]]
+    kp, ki, kd = MODEL_GAINS[name]
     started = time.perf_counter()
     closed_loop.simulate(name, params.RobotParams(l0=l0), helix, params.PidGains(kp=kp, ki=ki, kd=kd))
     return time.perf_counter() - started

@@ -11,6 +11,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from components.physics.reference import REFERENCE_MODELS
+
 from . import plotting
 from .errors import CosimError
 from .results import Results
@@ -19,7 +21,8 @@ from .scenario import load_scenario
 
 logger = logging.getLogger(__name__)
 
-STRATEGIES = ("rigid", "elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop")
+#: The paper scenarios, one per reference model (scenarios/paper/<name>.toml).
+STRATEGIES = REFERENCE_MODELS
 #: Paper Fig. 4 / §3.3 (RMS of ||delta p|| in mm; the paper gives no RMS delta z values).
 PAPER = {"rigid": {"rms_norm_mm": 8.27}, "elasto_static": {"rms_norm_mm": 1.41},
          "elasto_dynamic": {"rms_norm_mm": 0.31}}

@@ -17,14 +17,10 @@ from components.physics import params, pid, plant, reference
 from orchestrator.errors import InterfaceError, ScenarioError
 from orchestrator.results import Results
 from orchestrator.runner import prepare, run_scenario
-from orchestrator.scenario import Scenario, load_scenario, parse_scenario
+from orchestrator.scenario import MODEL_GAINS, Scenario, load_scenario, parse_scenario
 from orchestrator.reproduce import paper_scenario_dir
 
 REPO = Path(__file__).resolve().parents[1]
-GAINS = params.PAPER_GAINS
-MODEL_GAINS = {"rigid": GAINS["rigid"], "elasto_static": GAINS["elasto_static"],
-               "elasto_dynamic": GAINS["elasto_dynamic"],
-               "elasto_dynamic_open_loop": GAINS["elasto_dynamic"]}
 
 
 def scenario(model="elasto_static", stop=2.0, h=1e-3, algorithm="gauss-seidel", record=(), **extra):
