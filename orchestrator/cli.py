@@ -75,6 +75,12 @@ def _check(args) -> int:
     return 1 if problems else 0
 
 
+def _scenario_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cdpr-cosim", description=(
         "Elasto-dynamic model-based control of a cable-driven parallel robot "
@@ -90,9 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run one scenario file",
                        description="Run a scenario; write DIR/results.csv and DIR/summary.json.")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+    _scenario_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
 
@@ -110,9 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "parameter values inline) and DIR/osp/OspSystemStructure.xml "
                                    "with the FMUs beside it; the plant's initial winch angles "
                                    "and cable lengths are resolved to plain numbers.")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+    _scenario_arguments(p)
     p.set_defaults(func=_export)
 
     p = sub.add_parser("check", help="list every compliance problem of FMUs",
