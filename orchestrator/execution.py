@@ -178,8 +178,25 @@ class Execution:
                     obs.finish(outcome)
                 except Exception:  # one broken observer must not hide the run's own outcome
                     logger.exception("observer %r failed to finish", obs)
-            for slave in self.slaves.values():
-                slave.close()
-            for f in self._files.values():
-                f.cleanup()
+            self._release()
         return outcome
+
+    def initial_values(self) -> dict:
+        """Initialize the system as a run does, return the values the init couplings copied.
+
+        Keys are ``instance.variable`` of the coupling targets. Nothing is stepped and the FMUs
+        are freed again; an FMU failure raises :class:`~orchestrator.errors.FmuError`.
+        """
+        outcome = Outcome(time=self.start_time)
+        try:
+            self._load()
+            self._initialize(outcome)
+        finally:
+            self._release()
+        return outcome.values_at_init
+
+    def _release(self) -> None:
+        for slave in self.slaves.values():
+            slave.close()
+        for f in self._files.values():
+            f.cleanup()

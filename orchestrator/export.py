@@ -13,6 +13,7 @@ are connected (fmpy 0.3.32's SSP runner miswires an unconnected declared input).
 from __future__ import annotations
 
 import shutil
+import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,10 +21,9 @@ from pathlib import Path
 from lxml import etree
 
 from .errors import CosimError
-from .runner import resolve_fmus, variables_of
-from .scenario import Scenario, fmu_parameters
-from .slave import FmuFile, SlaveAdapter
-from .system import System, check_system
+from .runner import prepare
+from .scenario import Scenario
+from .system import System
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -60,37 +60,18 @@ class ResolvedRun:
 def resolve(scenario: Scenario, fmu_dir) -> ResolvedRun:
     """Resolve a scenario's parameters and its init couplings to plain values.
 
-    The sources of the init couplings (the reference FMU) are instantiated and initialized
-    with the scenario's parameters, exactly as a run does, and the coupled values are read.
+    The system is initialized exactly as a run initializes it, and the values the init
+    couplings copy (the plant's q_init and l0) are added to the parameters.
     """
-    fmus = resolve_fmus(scenario, fmu_dir)
-    variables = variables_of(fmus)
-    system = System(fmus=fmus)
-    check_system(system, variables)
-    parameters = fmu_parameters(scenario, variables)
-    sources = sorted({c.source for c in system.init_couplings})
-    files = {}
-    try:
-        for inst in sources:
-            files[inst] = FmuFile(fmus[inst])
-            slave = SlaveAdapter(f"{inst}_export", files[inst])
-            try:
-                slave.instantiate()
-                slave.setup(scenario.simulation.start_time, scenario.simulation.stop_time)
-                for name, value in parameters[inst].items():
-                    slave.set_value(name, value)
-                slave.enter_initialization()
-                slave.exit_initialization()
-                for c in system.init_couplings:
-                    if c.source == inst:
-                        parameters[c.target][c.target_var] = slave.get_value(c.source_var)
-            finally:
-                slave.close()
-    finally:
-        for f in files.values():
-            f.cleanup()
-    types = {inst: {n: v.type for n, v in vs.items()} for inst, vs in variables.items()}
-    return ResolvedRun(system, parameters, types, scenario)
+    with tempfile.TemporaryDirectory() as tmp:  # the recorder of a prepared run writes nothing
+        execution = prepare(scenario, fmu_dir, Path(tmp) / "unused.csv", progress=False)
+    parameters = {inst: dict(values) for inst, values in execution.parameters.items()}
+    for key, value in execution.initial_values().items():
+        inst, _, name = key.partition(".")
+        parameters[inst][name] = value
+    types = {inst: {n: v.type for n, v in slave.fmu.variables.items()}
+             for inst, slave in execution.slaves.items()}
+    return ResolvedRun(execution.system, parameters, types, scenario)
 
 
 def _text(value, kind: str) -> str:

@@ -147,7 +147,11 @@ def integrate_plant(t: float, y: np.ndarray, h: float, u: np.ndarray, p: RobotPa
 
 
 def rk4_step(rhs, t: float, y: np.ndarray, h: float, u: np.ndarray, p) -> np.ndarray:
-    """One classical Runge-Kutta step of any ``rhs(t, y, u, p) -> (dy, aux)`` with u held."""
+    """One classical Runge-Kutta step of any ``rhs(t, y, u, p) -> (dy, aux)`` with u held.
+
+    The readable numpy form of the scheme; the FMUs use :func:`integrate_plant`, and the tests
+    check one against the other.
+    """
     k1 = rhs(t, y, u, p)[0]
     k2 = rhs(t + 0.5 * h, y + (0.5 * h) * k1, u, p)[0]
     k3 = rhs(t + 0.5 * h, y + (0.5 * h) * k2, u, p)[0]
