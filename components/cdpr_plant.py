@@ -9,6 +9,7 @@ from .cdpr_variables import CdprSlave, declare_robot_parameters, robot_from_tabl
 from .fmi_support import FmuInputError, StepRefused
 from .physics.params import DEFAULT_EXIT_POINTS, HelixParams, RobotParams
 from .physics import plant
+from .physics.sensing import SensingParams, measured_winches
 from .physics.geometry import GeometryError, cable_vectors
 from .physics.trajectory import start_point
 from .pythonfmu_api import Fmi2Status
@@ -40,8 +41,10 @@ class CdprPlant(CdprSlave):
                            "start value holds the default robot at rest at q = 0",
                            start=_default_holding_torques())
         self.f_ext = t.real("f_ext", 3, "input", "N", "external force w_e on the EE along {axis}")
-        self.q = t.real("q", 3, "output", "rad", "winch angle q_m of winch {i} (encoder)")
-        self.qd = t.real("qd", 3, "output", "rad/s", "winch speed of winch {i} (encoder)")
+        self.q = t.real("q", 3, "output", "rad", "measured winch angle q_m of winch {i} (encoder: "
+                        "quantized to encoder_counts, plus q_noise)")
+        self.qd = t.real("qd", 3, "output", "rad/s", "measured winch speed of winch {i} (plus "
+                         "qd_noise)")
         self.x = t.real("x", 3, "output", "m", "EE position x_ed^m, coordinate {axis}")
         self.v = t.real("v", 3, "output", "m/s", "EE velocity, coordinate {axis}")
         self.tau = t.real("tau", 3, "output", "N", "tension tau_ed of cable {i} (paper eq. 7)")
@@ -55,15 +58,33 @@ class CdprPlant(CdprSlave):
         self.h_max = t.real("h_max", (), "parameter", "s",
                             "largest internal RK4 step; each communication step is split into "
                             "equal substeps no longer than this", start=1e-3, low=1e-9)
+        self._declare_sensing(t)
         # It starts at rest (qd = v = 0) at the static equilibrium of q_init, under gravity
         # and f_ext; the torque zeta acts on the winch accelerations only.
         t.depends_initially(["x", "tau"], ["b", "m", "g", "E", "d_cable", "r", "q0", "l0",
                                            "q_init", "f_ext"])
         t.depends_initially(["q"], ["q_init"], per_element=True)
-        t.depends_initially(["qd", "v"], [])
+        t.depends_initially(["q"], ["encoder_counts", "q_noise", "noise_seed"])
+        t.depends_initially(["qd"], ["qd_noise", "noise_seed"])
+        t.depends_initially(["v"], [])
         self._y = [0.0] * plant.N_STATES
+        self._sample = 0  # communication points since initialization: selects the noise
+        self._sensing = SensingParams()
         self._slack = [False, False, False]
         self._params: RobotParams | None = None
+
+    def _declare_sensing(self, t):
+        """Encoder resolution and measurement noise of q and qd (default: ideal sensors)."""
+        self.counts = t.integer("encoder_counts", "encoder counts per revolution that quantize "
+                                "the measured angle q (0: no quantization)", 0, 0, 2 ** 31 - 1)
+        self.q_noise = t.real("q_noise", (), "parameter", "rad", "standard deviation of the "
+                              "white noise on the measured angle q", start=0.0, low=0.0)
+        self.qd_noise = t.real("qd_noise", (), "parameter", "rad/s", "standard deviation of "
+                               "the white noise on the measured speed qd", start=0.0, low=0.0)
+        self.seed = t.integer("noise_seed", "seed of the measurement noise", 0, 0, 2 ** 31 - 1)
+
+    def _sensing_params(self) -> SensingParams:
+        return SensingParams(self.counts[0], self.q_noise[0], self.qd_noise[0], self.seed[0])
 
     def _build_params(self) -> RobotParams:
         problems = self.table.bound_problems()
@@ -76,6 +97,8 @@ class CdprPlant(CdprSlave):
 
     def _initialize(self):
         self._params = self._build_params()
+        self._sensing = self._sensing_params()
+        self._sample = 0
         self._y = plant.rest_state(self.q_init, self._params, self.f_ext)
         self._publish()
 
@@ -87,19 +110,24 @@ class CdprPlant(CdprSlave):
         except (GeometryError, ValueError) as exc:
             raise StepRefused(str(exc)) from None
         self._y = y
+        self._sample += 1
         self._publish(current_time + step_size)
 
     def _internal(self):
-        return {"y": self._y, "slack": self._slack}
+        return {"y": self._y, "slack": self._slack, "sample": self._sample}
 
     def _restore(self, internal):
         self._y = list(internal["y"])
         self._slack = list(internal["slack"])
+        self._sample = int(internal["sample"])
         self._params = self._build_params() if self.ready else None
+        self._sensing = self._sensing_params()
 
     def _publish(self, time=None):
         y = self._y
-        self.x[:], self.v[:], self.q[:], self.qd[:] = y[plant.X], y[plant.V], y[plant.Q], y[plant.QD]
+        self.x[:], self.v[:] = y[plant.X], y[plant.V]
+        self.q[:], self.qd[:] = measured_winches(y[plant.Q], y[plant.QD], self._sensing,
+                                                 self._sample)
         _, tau = plant.plant_rhs(self._time, y, (*self.zeta, *self.f_ext), self._params)
         self.tau[:] = tau
         slack = [t <= 0.0 for t in tau]

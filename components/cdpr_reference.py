@@ -14,11 +14,22 @@ docs/model.md):
 The Boolean parameter ``winch_feedforward`` (beyond the paper, default false) adds the
 winches' inverse dynamics to the feed-forward: zeta_rg = r tau_rg + J qdd_ref + f_v qd_ref,
 with this FMU's own ``r``, ``J``, ``f_v`` and the exact derivatives of the chosen q_ref.
+
+With the Boolean parameter ``use_estimates`` (default false) the payload mass and the winch
+data come from the inputs ``m_hat``, ``J_hat[i]``, ``f_v_hat[i]`` (CdprEstimator's outputs)
+instead of the parameters ``m``, ``J[i]``, ``f_v[i]``, in every model, in the feed-forward and
+in the predictors. An input set at a communication point enters the step that follows it: the
+outputs never depend on these inputs directly (no algebraic loop through the estimator). At
+initialization the parameters hold. The outputs ``tau_per_kg`` and ``tau_wrench`` are the parts
+of the rigid-model tension, tau_rg = m tau_per_kg + tau_wrench, the estimator regresses on.
 """
 from __future__ import annotations
 
+import dataclasses
+
 from .cdpr_variables import CdprSlave, declare_gains, declare_robot_parameters, robot_from_table
 from .fmi_support import Enumeration, FmuInputError, StepRefused
+from .physics import params as defaults
 from .physics.params import HelixParams, PidGains, all_finite
 from .physics import reference
 from .physics.geometry import GeometryError, cable_vectors
@@ -56,6 +67,16 @@ class CdprReference(CdprSlave):
         self.tau_rg = t.real("tau_rg", 3, "output", "N", "rigid-model tension tau_rg of cable {i} (eq. 2)")
         self.q_ref = t.real("q_ref", 3, "output", "rad", "reference angle q_ref of winch {i}")
         self.qd_ref = t.real("qd_ref", 3, "output", "rad/s", "rate of the reference angle of winch {i}")
+        self.tau_per_kg = t.real("tau_per_kg", 3, "output", "N/kg",
+                                 "rigid-model tension of cable {i} per kg of payload, "
+                                 "W^-1 (a_rg + g e_z)")
+        self.tau_wrench = t.real("tau_wrench", 3, "output", "N",
+                                 "rigid-model tension of cable {i} that balances the external "
+                                 "force, -W^-1 w_e")
+        self.accel_gain = t.real("tau_accel_gain", (3, 3), "output", "1",
+                                 "M = W^-1 W^-T at x_rg, row {i}, column {j}: the tension per "
+                                 "kg of cable {i} for a unit acceleration of cable {j}'s length")
+        self._declare_estimate_inputs(t)
         self.x_model = t.real("x_model", 3, "output", "m",
                               "EE position the reference model expects (x_ed for the "
                               "elasto-dynamic models, x_rg otherwise), coordinate {axis}")
@@ -95,6 +116,21 @@ class CdprReference(CdprSlave):
         self._params: reference.ReferenceParams | None = None
         self._ff: reference.FeedForward | None = None  # feed-forward at self._time (derived)
 
+    def _declare_estimate_inputs(self, t):
+        self.use_estimates = t.boolean("use_estimates", "take the payload mass and the winch "
+                                       "data from the inputs m_hat, J_hat, f_v_hat (from the "
+                                       "step after they are set) instead of m, J, f_v",
+                                       start=False)
+        self.m_hat = t.real("m_hat", (), "input", "kg", "estimated payload mass, used with "
+                            "use_estimates", start=defaults.DEFAULT_MASS, low=1e-9)
+        self.J_hat = t.real("J_hat", 3, "input", "kg.m2", "estimated inertia of winch {i}, "
+                            "used with use_estimates", start=defaults.DEFAULT_WINCH_INERTIA,
+                            low=1e-12)
+        self.f_v_hat = t.real("f_v_hat", 3, "input", "N.m.s/rad", "estimated viscous friction "
+                              "of winch {i}, used with use_estimates",
+                              start=defaults.DEFAULT_VISCOUS_FRICTION, low=0.0)
+        self._estimates: tuple | None = None  # the estimates self._params holds
+
     def _declare_initial_dependencies(self):
         """What each output depends on at t0, over every model and winch_feedforward.
 
@@ -112,6 +148,9 @@ class CdprReference(CdprSlave):
         t.depends_initially(["x_rg", "v_rg"], helix)
         t.depends_initially(["l0"], [*helix, "b"])
         t.depends_initially(["tau_rg"], [*helix, *loads])
+        t.depends_initially(["tau_per_kg"], [*helix, "b", "g"])
+        t.depends_initially(["tau_wrench"], [*helix, "b", "f_ext"])
+        t.depends_initially(["tau_accel_gain"], [*helix, "b"])
         t.depends_initially(["q_ref"], [*helix, *elastic, "q0"])
         t.depends_initially(["qd_ref"], [*helix, *elastic])
         t.depends_initially(["x_model"], [*helix, *elastic, "q0"])
@@ -136,12 +175,28 @@ class CdprReference(CdprSlave):
             raise FmuInputError("; ".join(problems))
         return params
 
+    def _with_estimates(self) -> reference.ReferenceParams:
+        """The parameters with the estimates of the inputs (with use_estimates)."""
+        estimates = (self.m_hat[0], *self.J_hat, *self.f_v_hat)
+        if estimates == self._estimates:
+            return self._params
+        robot = dataclasses.replace(self._params.robot, mass=estimates[0],
+                                    inertia=estimates[1:4], friction=estimates[4:7])
+        problems = robot.problems()
+        if problems:
+            raise StepRefused("the estimates are out of range: " + "; ".join(problems))
+        self._estimates = estimates
+        return dataclasses.replace(self._params, robot=robot)
+
     def _initialize(self):
+        self._estimates = None
         self._params = self._build_params()
         self._z = reference.initial_model_state(self.model[0], self._params, self._time)
         self._ff = self._publish(self._time, self._z)
 
     def _step(self, current_time, step_size):
+        if self.use_estimates[0]:
+            self._params = self._with_estimates()
         try:
             z = reference.step_model_state(self.model[0], current_time, self._z, step_size,
                                          self._params, self._ff)
@@ -155,6 +210,7 @@ class CdprReference(CdprSlave):
 
     def _restore(self, internal):
         self._z = list(internal["z"])
+        self._estimates = None
         self._params = self._build_params() if self.ready else None
         self._ff = None
 
@@ -169,5 +225,7 @@ class CdprReference(CdprSlave):
                 f"t = {time:.6g} s: the reference model diverged (x_model = {list(x_model)} m)")
         self.x_rg[:], self.v_rg[:] = ff.x, ff.v
         self.zeta_rg[:], self.tau_rg[:] = zeta, ff.tau
+        self.tau_per_kg[:], self.tau_wrench[:] = ff.tau_per_kg, ff.tau_wrench
+        self.accel_gain[:] = [v for row in ff.accel_gain for v in row]
         self.q_ref[:], self.qd_ref[:], self.x_model[:] = q_ref, qd_ref, x_model
         return ff

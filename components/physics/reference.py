@@ -108,6 +108,9 @@ class FeedForward(NamedTuple):
     zeta: tuple  # zeta_rg = r tau_rg [N m]
     q_rg: tuple  # rigid-model winch angle [rad]
     qd_rg: tuple  # its rate [rad/s]
+    tau_per_kg: tuple  # phi = W^-1 (a_rg + g e_z), tension per kg of payload [N/kg]
+    tau_wrench: tuple  # psi = -W^-1 w_e, tension that balances the external force [N]
+    accel_gain: tuple  # W^-1 W^-T (3 rows): tension per kg per unit length acceleration [1]
     a: tuple | None = None  # desired EE acceleration [m/s^2]
     length_accels: tuple | None = None  # d2L/dt2 [m/s^2]
     tau_accel: tuple | None = None  # d2tau_rg/dt2 [N/s^2]
@@ -142,6 +145,22 @@ def _tensions(t: float, x, a, rows, det: float, rp: ReferenceParams) -> tuple:
             f"t = {t:.6g} s: required tension tau_rg[{i_min + 1}] = {tau[i_min]:.6g} N is below "
             f"tau_min = {rp.tau_min:.6g} N at x_rg = {list(x)} m (a cable would have to push)")
     return tau
+
+
+def _tension_parts(a, rows, det: float, rp: ReferenceParams) -> tuple[tuple, tuple, tuple]:
+    """What the payload estimator regresses on (docs/estimator.md).
+
+    phi = W^-1 (a_rg + g e_z) [N/kg], the tension per kilogram of payload, and
+    psi = -W^-1 w_e [N], so that tau_rg = m phi + psi; and M = W^-1 W^-T, which turns the
+    cable-length accelerations of an EE off the path into tension per kilogram: at
+    x = x_rg + dx, dL = -W^T dx, so W^-1 (x'' + g e_z) = phi - M dL''.
+    """
+    g, fe = rp.robot.gravity, rp.f_ext
+    per_kg = (a[0], a[1], a[2] + g)
+    det2 = det * det
+    return (tuple(dot(row, per_kg) / det for row in rows),
+            tuple(-dot(row, fe) / det for row in rows),
+            tuple(tuple(dot(ri, rj) / det2 for rj in rows) for ri in rows))
 
 
 def _tension_rate(rows, det: float, units, lengths, l_rate, tau, v, jerk, m: float) -> tuple:
@@ -199,12 +218,14 @@ def feed_forward(t: float, rp: ReferenceParams) -> FeedForward:
     l_rate = length_rates(units, v)
     tau_rate = _tension_rate(rows, det, units, lengths, l_rate, tau, v, jerk, m)
     q0, l0 = p.q0, p.l0
+    per_kg, wrench, accel_gain = _tension_parts(a, rows, det, rp)
     ff = FeedForward(
         t=t, x=x, v=v, lengths=lengths, length_rates=l_rate, tau=tau, tau_rate=tau_rate,
         zeta=(r[0] * tau[0], r[1] * tau[1], r[2] * tau[2]),
         q_rg=(q0[0] + (l0[0] - lengths[0]) / r[0], q0[1] + (l0[1] - lengths[1]) / r[1],
               q0[2] + (l0[2] - lengths[2]) / r[2]),
-        qd_rg=(-l_rate[0] / r[0], -l_rate[1] / r[1], -l_rate[2] / r[2]))
+        qd_rg=(-l_rate[0] / r[0], -l_rate[1] / r[1], -l_rate[2] / r[2]),
+        tau_per_kg=per_kg, tau_wrench=wrench, accel_gain=accel_gain)
     if not second:
         return ff
     l_acc = length_accels(lengths, units, v, a)

@@ -2,6 +2,7 @@
 write results.csv and summary.json when asked."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from dataclasses import dataclass
@@ -14,21 +15,22 @@ from ..core.errors import CosimError
 from ..core.execution import Execution, Outcome
 from ..core.observers import CsvRecorder, ProgressObserver, TimeSeriesObserver
 from .results import Results, error_metrics
-from .roles import DEFAULT_ORDER, cdpr_system
+from .roles import cdpr_system
 from .scenario import fmu_parameters, recorded_variables
 from .schema import Scenario
 
 logger = logging.getLogger(__name__)
 
 #: Role -> file name of our FMU in the FMU folder.
-DEFAULT_FMU_FILES = {"reference": "CdprReference.fmu", "pid": "CdprPid.fmu", "plant": "CdprPlant.fmu"}
+DEFAULT_FMU_FILES = {"reference": "CdprReference.fmu", "pid": "CdprPid.fmu", "plant": "CdprPlant.fmu",
+                     "estimator": "CdprEstimator.fmu"}
 
 
 def resolve_fmus(scenario: Scenario, fmu_dir) -> dict:
     """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir`` (None: the
     scenario must name every role's FMU)."""
     out = {}
-    for role in DEFAULT_ORDER:
+    for role in scenario.roles:
         given = scenario.fmus.get(role)
         if given is None and fmu_dir is None:
             raise CosimError(f"{scenario.source}: no FMU given for '{role}'")
@@ -149,7 +151,9 @@ def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = T
     summary = {"scenario": scenario.name, "source": scenario.source,
                "reference_model": c.reference_model,
                "gains": {"kp": c.kp, "ki": c.ki, "kd": c.kd},
-               "winch_feedforward": c.winch_feedforward, "algorithm": sim.algorithm,
+               "winch_feedforward": c.winch_feedforward,
+               "estimator": None if scenario.estimator is None else scenario.estimator.settings,
+               "sensing": dataclasses.asdict(scenario.sensing), "algorithm": sim.algorithm,
                "step_size_s": sim.step_size, "stop_time_s": sim.stop_time,
                "fmus": run.fmus, "results_csv": str(csv_path), "rows_recorded": len(run.series)}
     summary.update(run.outcome.as_dict())

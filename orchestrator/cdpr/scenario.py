@@ -8,7 +8,7 @@ reference FMU's Enumeration ``model``, read from its model description.
 from __future__ import annotations
 
 from .roles import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS
-from .schema import GAIN_KEYS, ROLE_NAMES, Problems, Scenario
+from .schema import GAIN_KEYS, Problems, Scenario, Sensing
 
 __all__ = ["DEFAULT_RECORD", "OPTIONAL_RECORD", "Scenario", "check_reference_model",
            "enumeration_items", "fmu_parameters", "recorded_variables"]
@@ -22,7 +22,12 @@ DEFAULT_RECORD = tuple(
 #: Recorded as well when the FMU has them (ours do; a replacement FMU need not).
 OPTIONAL_RECORD = tuple(
     [("plant", f"tau[{i}]") for i in (1, 2, 3)] + [("reference", f"x_model[{i}]") for i in (1, 2, 3)]
+    + [("estimator", "m_hat"), ("estimator", "m_rsd")]
+    + [("estimator", f"{n}[{i}]") for n in ("J_hat", "f_v_hat") for i in (1, 2, 3)]
 )
+#: The estimator's initial estimates, from the reference's model: (estimator, reference) names.
+INITIAL_ESTIMATES = tuple([("m_init", "m")] + [(f"{e}[{i}]", f"{r}[{i}]") for e, r in
+                          (("J_init", "J"), ("f_v_init", "f_v"), ("r", "r")) for i in (1, 2, 3)])
 #: The reference FMU's parameter that selects the reference model (an Enumeration).
 MODEL_VARIABLE = ("reference", "model")
 _GAIN_NAMES = {"kp": "Kp", "ki": "Ki", "kd": "Kd"}
@@ -41,6 +46,9 @@ def _reserved() -> dict:
             out[(inst, name)] = "is set by [controller] kp, ki, kd"
     out[MODEL_VARIABLE] = "is set by [controller] reference_model"
     out[("reference", "winch_feedforward")] = "is set by [controller] winch_feedforward"
+    out[("reference", "use_estimates")] = "is set by the presence of an [estimator] table"
+    for key, name in Sensing.PLANT_PARAMETERS.items():
+        out[("plant", name)] = f"is set by [sensing] {key}"
     return out
 
 
@@ -112,6 +120,25 @@ def _robot_values(scenario: Scenario, variables_of: dict, out: dict, problems: P
                          "table sets parameters of the reference and plant FMUs")
 
 
+def _start(variables: dict, name: str):
+    var = variables.get(name)
+    return None if var is None or var.start is None else float(var.start)
+
+
+def _estimator_values(scenario: Scenario, variables_of: dict, out: dict):
+    """[estimator] to the estimator, whose initial estimates are the reference's model, and
+    use_estimates to the reference; [sensing] to the plant."""
+    out["plant"].update(scenario.sensing.plant_values())
+    if scenario.estimator is None:
+        return
+    out["reference"]["use_estimates"] = True
+    for est_name, ref_name in INITIAL_ESTIMATES:
+        value = out["reference"].get(ref_name, _start(variables_of.get("reference", {}), ref_name))
+        if value is not None and est_name in variables_of.get("estimator", {}):
+            out["estimator"][est_name] = value
+    out["estimator"].update(scenario.estimator.settings)
+
+
 def _parameter_values(scenario: Scenario, out: dict, problems: Problems):
     for inst, table in scenario.parameters.items():
         for name in table:
@@ -166,9 +193,10 @@ def fmu_parameters(scenario: Scenario, variables_of: dict) -> dict:
         reference FMU's Enumeration.
     """
     problems = Problems(scenario.source)
-    out = {inst: {} for inst in ROLE_NAMES}
+    out = {inst: {} for inst in scenario.roles}
     _controller_values(scenario, variables_of, out, problems)
     _robot_values(scenario, variables_of, out, problems)
+    _estimator_values(scenario, variables_of, out)
     _parameter_values(scenario, out, problems)
     for inst, table in out.items():
         for name, value in table.items():

@@ -33,6 +33,20 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     [robot]                             # set on every FMU that has the parameter
     m = 20.0
 
+    [estimator]                         # online identification of m, J, f_v (docs/estimator.md);
+    forgetting = 1.0                    # its presence adds CdprEstimator and sets the reference's
+    filter_time = 0.05                  # use_estimates; any CdprEstimator parameter below:
+    update_period = 0.01                # forgetting, filter_time [s], update_period [s],
+    rsd_max = 0.05                      # mass_prior_rsd, winch_prior_rsd, torque_noise [N.m],
+                                        # rsd_max, bound_low, bound_high (the initial estimates:
+                                        # the reference's model)
+
+    [sensing]                           # the plant's encoders: quantization and white noise
+    encoder_counts = 262144             # counts per revolution (0: none)
+    q_noise = 0.0                       # rad, standard deviation
+    qd_noise = 2e-3                     # rad/s, standard deviation
+    seed = 1                            # seeds the noise
+
     [parameters.plant]                  # any variable of one FMU, by its FMI name
     "b[1,3]" = 3.5
 
@@ -47,6 +61,9 @@ Study files (unknown tables and keys are errors, as in scenario files)::
 
     [simulation]                          # optional: overrides these keys of every scenario's
     stop_time = 2.0                       # [simulation] table (same keys and rules)
+
+    [sensing]                             # optional: overrides these keys of every scenario's
+    encoder_counts = 262144               # [sensing] table (same keys and rules)
 
     [[vary]]                              # one table per varied quantity
     parameter = "plant.m"                 # "instance.FMI name" (plant, reference, pid) or
@@ -314,6 +331,81 @@ class Controller:
                    winch_feedforward=table.read("winch_feedforward", flag, False), **values)
 
 
+def in_unit_interval(value) -> float:
+    """A number in (0, 1]."""
+    out = number(value)
+    if not 0.0 < out <= 1.0:
+        raise BadValue(f"{value!r} is not allowed; it must be in (0, 1]")
+    return out
+
+
+def at_least(low: float, unit: str = "") -> Callable:
+    """A check that takes a finite number >= ``low``."""
+    def check(value) -> float:
+        out = number(value)
+        if out < low:
+            raise BadValue(f"{value!r}{' ' + unit if unit else ''} is not allowed; it must be "
+                           f">= {low:g}")
+        return out
+    return check
+
+
+def _whole_at_least_zero(value) -> int:
+    out = whole(value)
+    if out < 0:
+        raise BadValue(f"{value!r} is not allowed; it must be >= 0")
+    return out
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """The ``[estimator]`` table: CdprEstimator's settings by its parameter names.
+
+    The table's presence adds the estimator to the system; the reference then uses the
+    estimates (its ``use_estimates``). The initial estimates are the reference's model.
+    """
+
+    settings: dict = field(default_factory=dict)
+
+    CHECKS: ClassVar[dict] = {
+        "forgetting": in_unit_interval, "filter_time": positive(number, "s"),
+        "update_period": positive(number, "s"), "mass_prior_rsd": positive(number),
+        "winch_prior_rsd": positive(number),
+        "torque_noise": positive(number, "N.m"), "rsd_max": positive(number),
+        "bound_low": in_unit_interval, "bound_high": at_least(1.0)}
+
+    @classmethod
+    def from_table(cls, table: Table) -> "Estimator":
+        values = {k: table.read(k, check) for k, check in cls.CHECKS.items() if k in table}
+        return cls({k: v for k, v in values.items() if v is not None})
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """The ``[sensing]`` table: the plant's encoder resolution and measurement noise."""
+
+    encoder_counts: int = 0
+    q_noise: float = 0.0
+    qd_noise: float = 0.0
+    seed: int = 0
+
+    CHECKS: ClassVar[dict] = {"encoder_counts": _whole_at_least_zero,
+                              "q_noise": at_least(0.0, "rad"), "qd_noise": at_least(0.0, "rad/s"),
+                              "seed": _whole_at_least_zero}
+    #: Key -> the plant's parameter.
+    PLANT_PARAMETERS: ClassVar[dict] = {"encoder_counts": "encoder_counts", "q_noise": "q_noise",
+                                        "qd_noise": "qd_noise", "seed": "noise_seed"}
+
+    @classmethod
+    def from_table(cls, table: Table) -> "Sensing":
+        return cls(**{k: table.read(k, check, getattr(cls, k)) for k, check in cls.CHECKS.items()})
+
+    def plant_values(self) -> dict:
+        """The plant's parameters that differ from the ideal sensors' defaults."""
+        return {self.PLANT_PARAMETERS[k]: getattr(self, k) for k in self.CHECKS
+                if getattr(self, k) != getattr(Sensing, k)}
+
+
 def _record_entry(item) -> tuple[str, str]:
     inst, dot, name = text(item).partition(".")
     if not dot or inst not in ROLE_NAMES or not name:
@@ -409,6 +501,10 @@ class Scenario:
         Parameters set on every FMU that has them.
     parameters : dict
         Role -> {FMI variable name: value}.
+    estimator : Estimator or None
+        The online identification, None without an ``[estimator]`` table.
+    sensing : Sensing
+        The plant's encoders.
     source : str
         File the scenario came from.
     """
@@ -420,11 +516,19 @@ class Scenario:
     simulation: Simulation = field(default_factory=Simulation)
     robot: dict = field(default_factory=dict)
     parameters: dict = field(default_factory=dict)
+    estimator: Estimator | None = None
+    sensing: Sensing = field(default_factory=Sensing)
     source: str = "<memory>"
+
+    @property
+    def roles(self) -> tuple:
+        """The roles of its system: reference, pid, plant, and the estimator if it has one."""
+        return tuple(r for r in ROLE_NAMES if r != "estimator" or self.estimator is not None)
 
 
 #: The tables of a scenario file.
-SCENARIO_TABLES = ("scenario", "fmus", "controller", "simulation", "robot", "parameters")
+SCENARIO_TABLES = ("scenario", "fmus", "controller", "simulation", "robot", "parameters",
+                   "estimator", "sensing")
 
 
 def _fmu_paths(table: Table, base_dir: Path | None) -> dict:
@@ -467,10 +571,16 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     robot = top.sub("robot")
     robot_values = {k: robot.read(k, scalar) for k in robot.data}
     parameters = _parameter_tables(top.sub("parameters"))
+    estimator = (Estimator.from_table(top.sub("estimator", Estimator.CHECKS))
+                 if "estimator" in top else None)
+    sensing = Sensing.from_table(top.sub("sensing", Sensing.CHECKS))
+    for where, table in (("[fmus] estimator", fmus), ("[parameters.estimator]", parameters)):
+        if estimator is None and "estimator" in table:
+            problems.add(where, "the scenario has no [estimator] table, so no estimator runs")
     problems.raise_if_any()
     return Scenario(name=meta.name, description=meta.description, fmus=fmus, controller=controller,
                     simulation=simulation, robot=robot_values, parameters=parameters,
-                    source=source)
+                    estimator=estimator, sensing=sensing, source=source)
 
 
 def load_scenario(path) -> Scenario:
@@ -691,6 +801,8 @@ class Study:
         Seed of the random draws.
     simulation : dict
         Keys that override every scenario's [simulation] table.
+    sensing : dict
+        Keys that override every scenario's [sensing] table.
     vary : tuple of Vary
         The varied quantities, ``[*]`` expanded.
     source : str
@@ -703,6 +815,7 @@ class Study:
     seed: int = 0
     description: str = ""
     simulation: dict = field(default_factory=dict)
+    sensing: dict = field(default_factory=dict)
     vary: tuple = ()
     source: str = "<memory>"
 
@@ -725,7 +838,7 @@ class Study:
     def definition(self) -> dict:
         """What defines the study's samples, except their number (for the fingerprint)."""
         return {"name": self.name, "seed": self.seed, "simulation": self.simulation,
-                "vary": [[v.target, v.name, v.draw, v.relative, v.spread, list(v.values)]
+                **({"sensing": self.sensing} if self.sensing else {}), "vary": [[v.target, v.name, v.draw, v.relative, v.spread, list(v.values)]
                          for v in self.vary]}
 
     def with_samples(self, samples: int) -> "Study":
@@ -739,7 +852,7 @@ class Study:
 
 
 #: The tables of a study file.
-STUDY_TABLES = ("study", "simulation", "vary")
+STUDY_TABLES = ("study", "simulation", "sensing", "vary")
 
 
 def _vary_entries(problems: Problems, entries) -> tuple:
@@ -757,6 +870,12 @@ def _vary_entries(problems: Problems, entries) -> tuple:
     return tuple(out)
 
 
+def _overrides(table: Table, checks: dict) -> dict:
+    """The keys of a study's table that override the scenarios' table of that name."""
+    return {k: table.data[k] for k, check in checks.items()
+            if k in table and table.read(k, check) is not None}
+
+
 def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = None) -> Study:
     """Build a :class:`Study` from parsed TOML, checking every key and value.
 
@@ -772,17 +891,16 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
         problems.raise_if_any()
     default_name = Path(source).stem if source != "<memory>" else "study"
     meta = StudySection.from_table(top.sub("study", StudySection.KEYS), default_name, base_dir)
-    sim = top.sub("simulation", Simulation.CHECKS)
-    overrides = {k: sim.data[k] for k, check in Simulation.CHECKS.items()
-                 if k in sim and sim.read(k, check) is not None}
+    overrides = {table: _overrides(top.sub(table, checks), checks) for table, checks
+                 in (("simulation", Simulation.CHECKS), ("sensing", Sensing.CHECKS))}
     vary = _vary_entries(problems, data.get("vary", []))
     if not any(v.random for v in vary) and meta.samples > 1:
         problems.add("[study] samples", f"{meta.samples}: the study draws nothing at random "
                      "(grids only), so leave 'samples' out: every grid point is run once")
     problems.raise_if_any()
     return Study(name=meta.name, description=meta.description, scenarios=meta.scenarios,
-                 samples=meta.samples, seed=meta.seed, simulation=overrides, vary=vary,
-                 source=source)
+                 samples=meta.samples, seed=meta.seed, simulation=overrides["simulation"],
+                 sensing=overrides["sensing"], vary=vary, source=source)
 
 
 def load_study(path) -> Study:

@@ -102,12 +102,14 @@ def _base(study: Study, path: str, fmu_dir) -> _Base:
         data = read_toml(Path(path), "scenario", StudyError)
     except StudyError as exc:
         raise StudyError(f"{src}: [study] scenarios: {exc}") from None
-    if study.simulation:
-        data["simulation"] = {**data.get("simulation", {}), **study.simulation}
+    for table, overrides in (("simulation", study.simulation), ("sensing", study.sensing)):
+        if overrides:
+            data[table] = {**data.get(table, {}), **overrides}
     try:
         base = parse_scenario(data, source=path, base_dir=Path(path).parent)
     except ScenarioError as exc:
-        raise StudyError(*(f"{src}: [study] scenarios / [simulation]: {p}" for p in exc.problems)) from None
+        raise StudyError(*(f"{src}: [study] scenarios / [simulation] / [sensing]: {p}"
+                           for p in exc.problems)) from None
     fmus = resolve_fmus(base, fmu_dir)
     return _Base(path, data, base, fmus, variables_of(fmus),
                  {role: file_digest(p) for role, p in fmus.items()})
