@@ -112,6 +112,15 @@ def _robot_values(scenario: Scenario, variables_of: dict, out: dict, problems: P
                          "table sets parameters of the reference and plant FMUs")
 
 
+def _model_values(scenario: Scenario, out: dict, problems: Problems):
+    """[model] parameters go to the reference FMU, in place of [robot]'s values there."""
+    for name in scenario.model_parameters:
+        if name in scenario.parameters.get("reference", {}):
+            problems.add(f"[parameters.reference] {name}", "is set by the [model] parameters "
+                         "file too; set it in one place")
+    out["reference"].update(scenario.model_parameters)
+
+
 def _parameter_values(scenario: Scenario, out: dict, problems: Problems):
     for inst, table in scenario.parameters.items():
         for name in table:
@@ -169,6 +178,7 @@ def fmu_parameters(scenario: Scenario, variables_of: dict) -> dict:
     out = {inst: {} for inst in ROLE_NAMES}
     _controller_values(scenario, variables_of, out, problems)
     _robot_values(scenario, variables_of, out, problems)
+    _model_values(scenario, out, problems)
     _parameter_values(scenario, out, problems)
     for inst, table in out.items():
         for name, value in table.items():

@@ -36,6 +36,9 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     [parameters.plant]                  # any variable of one FMU, by its FMI name
     "b[1,3]" = 3.5
 
+    [model]                             # the reference FMU's robot model from a parameter
+    parameters = "calibration.toml"     # file of 'cdpr-cosim calibrate'; relative to this file
+
 Study files (unknown tables and keys are errors, as in scenario files)::
 
     [study]
@@ -56,6 +59,10 @@ Study files (unknown tables and keys are errors, as in scenario files)::
     relative = 0.10                       # uniform: nominal * (1 + U(-a, a)); normal: nominal * (1 + N(0, a))
     # absolute = 5e-3                     # uniform: nominal + U(-a, a); normal: nominal + N(0, a), SI units
     # values = [10.0, 20.0, 30.0]         # grid: the values themselves (SI units)
+
+    [calibration]                         # calibrate each sample's plant before it runs; the
+    poses = "poses.toml"                  # identified model goes to the reference FMU
+    noise_x = 5e-5                        # (keys and defaults: CalibrationSettings)
 """
 from __future__ import annotations
 
@@ -409,6 +416,8 @@ class Scenario:
         Parameters set on every FMU that has them.
     parameters : dict
         Role -> {FMI variable name: value}.
+    model_parameters : dict
+        Reference FMU's {FMI variable name: value} from the ``[model] parameters`` file.
     source : str
         File the scenario came from.
     """
@@ -420,11 +429,12 @@ class Scenario:
     simulation: Simulation = field(default_factory=Simulation)
     robot: dict = field(default_factory=dict)
     parameters: dict = field(default_factory=dict)
+    model_parameters: dict = field(default_factory=dict)
     source: str = "<memory>"
 
 
 #: The tables of a scenario file.
-SCENARIO_TABLES = ("scenario", "fmus", "controller", "simulation", "robot", "parameters")
+SCENARIO_TABLES = ("scenario", "fmus", "controller", "simulation", "robot", "parameters", "model")
 
 
 def _fmu_paths(table: Table, base_dir: Path | None) -> dict:
@@ -467,10 +477,11 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     robot = top.sub("robot")
     robot_values = {k: robot.read(k, scalar) for k in robot.data}
     parameters = _parameter_tables(top.sub("parameters"))
+    model = _model_parameters(top.sub("model", ("parameters",)), base_dir)
     problems.raise_if_any()
     return Scenario(name=meta.name, description=meta.description, fmus=fmus, controller=controller,
                     simulation=simulation, robot=robot_values, parameters=parameters,
-                    source=source)
+                    model_parameters=model, source=source)
 
 
 def load_scenario(path) -> Scenario:
@@ -704,6 +715,7 @@ class Study:
     description: str = ""
     simulation: dict = field(default_factory=dict)
     vary: tuple = ()
+    calibration: "CalibrationSettings | None" = None
     source: str = "<memory>"
 
     @property
@@ -726,7 +738,8 @@ class Study:
         """What defines the study's samples, except their number (for the fingerprint)."""
         return {"name": self.name, "seed": self.seed, "simulation": self.simulation,
                 "vary": [[v.target, v.name, v.draw, v.relative, v.spread, list(v.values)]
-                         for v in self.vary]}
+                         for v in self.vary],
+                **({"calibration": dataclasses.asdict(self.calibration)} if self.calibration else {})}
 
     def with_samples(self, samples: int) -> "Study":
         """The same study with another number of random draws (``--samples``)."""
@@ -739,7 +752,7 @@ class Study:
 
 
 #: The tables of a study file.
-STUDY_TABLES = ("study", "simulation", "vary")
+STUDY_TABLES = ("study", "simulation", "vary", "calibration")
 
 
 def _vary_entries(problems: Problems, entries) -> tuple:
@@ -776,13 +789,15 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
     overrides = {k: sim.data[k] for k, check in Simulation.CHECKS.items()
                  if k in sim and sim.read(k, check) is not None}
     vary = _vary_entries(problems, data.get("vary", []))
+    calibration = (CalibrationSettings.from_table(top.sub("calibration", CalibrationSettings.CHECKS),
+                                                  base_dir) if "calibration" in data else None)
     if not any(v.random for v in vary) and meta.samples > 1:
         problems.add("[study] samples", f"{meta.samples}: the study draws nothing at random "
                      "(grids only), so leave 'samples' out: every grid point is run once")
     problems.raise_if_any()
     return Study(name=meta.name, description=meta.description, scenarios=meta.scenarios,
                  samples=meta.samples, seed=meta.seed, simulation=overrides, vary=vary,
-                 source=source)
+                 calibration=calibration, source=source)
 
 
 def load_study(path) -> Study:
@@ -794,3 +809,141 @@ def load_study(path) -> Study:
         If the file is missing, is not valid TOML, or has bad keys or values.
     """
     return _load(path, parse_study, "study", StudyError)
+
+
+# --- calibration: the [calibration] table of studies, pose files, parameter files ---------------
+def _pose(value) -> tuple:
+    if (not isinstance(value, list) or len(value) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise BadValue(f"a pose must be [x, y, z] in m, got {_got(value)}")
+    return tuple(float(v) for v in value)
+
+
+def poses_value(value) -> tuple:
+    """A list of poses [[x, y, z], ...] [m]."""
+    if not isinstance(value, list) or not value:
+        raise BadValue(f"expected a non-empty list of poses [[x, y, z], ...] in m, got {_got(value)}")
+    bad = [f"pose {k}: {exc}" for k, v in enumerate(value, start=1) for exc in _pose_problem(v)]
+    if bad:
+        raise BadValue("; ".join(bad))
+    return tuple(_pose(v) for v in value)
+
+
+def _pose_problem(value) -> list:
+    try:
+        _pose(value)
+    except BadValue as exc:
+        return [str(exc)]
+    return []
+
+
+def load_poses(path) -> tuple:
+    """The poses of a pose file (``poses = [[x, y, z], ...]``, in m).
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read, is not TOML, or its poses are malformed.
+    """
+    path = Path(path)
+    problems = Problems(str(path))
+    table = Table(problems, "top level", read_toml(path, "pose", ScenarioError), ("poses",))
+    if "poses" not in table:
+        table.fail("poses", "missing: a pose file holds poses = [[x, y, z], ...] in m")
+    poses = table.read("poses", poses_value, ())
+    problems.raise_if_any()
+    return poses
+
+
+def _poses_setting(value, base_dir: Path | None):
+    """``poses``: a pose file (relative to the study file) or the list itself."""
+    if isinstance(value, str):
+        path = Path(value) if base_dir is None or Path(value).is_absolute() else base_dir / value
+        try:
+            return load_poses(path)
+        except ScenarioError as exc:
+            raise BadValue("; ".join(exc.problems)) from None
+    return poses_value(value)
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """How the calibration experiment runs (``cdpr-cosim calibrate``, a study's [calibration]).
+
+    Attributes
+    ----------
+    poses : tuple or None
+        Poses [m] the EE visits; None: the default set covering the workspace.
+    noise_x : float
+        Instrument noise, standard deviation per axis [m].
+    noise_zeta : float
+        Motor torque noise, standard deviation [N m].
+    seed : int
+        Seed of the noise (a study adds the sample number).
+    hold_time : float
+        How long each pose is held before it is recorded [s].
+    hold_kp, hold_kd : float
+        PD gains that hold the winches [N m/rad, N m s/rad] (no integral: the rest is
+        recorded as it is).
+    still_speed : float
+        The hold counts as still when the EE speed and every r qd are below this [m/s].
+    min_tension : float
+        Smallest cable tension [N] the nominal model may need at a pose; less is a slack cable.
+    """
+
+    poses: tuple | None = None
+    noise_x: float = 5e-5
+    noise_zeta: float = 1e-3
+    seed: int = 0
+    hold_time: float = 8.0
+    hold_kp: float = 20.0
+    hold_kd: float = 1.0
+    still_speed: float = 1e-6
+    min_tension: float = 1.0
+
+    CHECKS: ClassVar[dict] = {
+        "poses": None, "noise_x": positive(number, "m"), "noise_zeta": positive(number, "N.m"),
+        "seed": whole, "hold_time": positive(number, "s"), "hold_kp": positive(number, "N.m/rad"),
+        "hold_kd": positive(number, "N.m.s/rad"), "still_speed": positive(number, "m/s"),
+        "min_tension": positive(number, "N")}
+
+    @classmethod
+    def from_table(cls, table: Table, base_dir: Path | None = None) -> "CalibrationSettings":
+        values = {k: table.read(k, check, getattr(cls, k))
+                  for k, check in cls.CHECKS.items() if check is not None}
+        if values["seed"] < 0:
+            table.fail("seed", f"{values['seed']} is not allowed; it must be >= 0")
+        poses = table.read("poses", lambda v: _poses_setting(v, base_dir), None)
+        return cls(poses=poses, **values)
+
+
+def load_model_parameters(path) -> dict:
+    """The reference FMU's {FMI name: value} of a parameter file of ``cdpr-cosim calibrate``.
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read or its [parameters] table is missing or not numbers.
+    """
+    path = Path(path)
+    problems = Problems(str(path))
+    data = read_toml(path, "parameter", ScenarioError)
+    if not isinstance(data.get("parameters"), dict):
+        problems.add("[parameters]", "missing: a parameter file holds the reference FMU's "
+                     "parameters by FMI name")
+    table = Table(problems, "[parameters]", data.get("parameters", {}))
+    values = {k: table.read(k, number) for k in table.data}
+    problems.raise_if_any()
+    return values
+
+
+def _model_parameters(table: Table, base_dir: Path | None) -> dict:
+    given = table.read("parameters", text)
+    if given is None:
+        return {}
+    path = Path(given) if base_dir is None or Path(given).is_absolute() else base_dir / given
+    try:
+        return load_model_parameters(path)
+    except ScenarioError as exc:
+        table.fail("parameters", "; ".join(exc.problems))
+        return {}

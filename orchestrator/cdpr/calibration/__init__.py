@@ -1,0 +1,73 @@
+"""Geometric calibration: identify the exit points, drum radii, cable stiffness, winch offsets
+and payload mass of the plant from an external instrument's measurements (docs/calibration.md).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..schema import CalibrationSettings, Scenario
+from .experiment import ExperimentSetup, experiment_setup, hold_pose, hold_problems, with_noise
+from .identify import Identification, Noise, design_identifiability, identify, rank_problem
+from .model import (N_PARAMETERS, CalibrationError, Measurement, PoseCommand, pose_command,
+                    pose_problems)
+from .poses import default_poses
+
+__all__ = ["Calibration", "CalibrationError", "calibrate"]
+
+#: Fewest poses: 6 K measurements for 17 unknowns, and at least 7 left for the residual variance.
+MIN_POSES = 4
+
+
+class Calibration(NamedTuple):
+    """A finished calibration."""
+
+    settings: CalibrationSettings
+    setup: ExperimentSetup
+    poses: tuple
+    measurements: list  # with noise, as identified
+    result: Identification
+
+
+def _design_problems(poses, setup: ExperimentSetup, s: CalibrationSettings, noise: Noise) -> list:
+    if len(poses) < MIN_POSES:
+        return [f"{len(poses)} poses are too few: at least {MIN_POSES} are needed for the "
+                f"{N_PARAMETERS} unknowns (6 measurements a pose)"]
+    problems = pose_problems(poses, setup.nominal, s.min_tension, cond_max=1e3)
+    if problems:
+        return problems
+    q_all = [pose_command(x, setup.nominal, s.min_tension, 1e3).q_ref for x in poses]
+    problem = rank_problem(design_identifiability(q_all, setup.nominal, noise))
+    return [problem] if problem else []
+
+
+def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
+              seed_offset: int = 0) -> Calibration:
+    """Run the calibration experiment on the scenario's plant and identify its parameters.
+
+    The noise is seeded by (``settings.seed``, ``seed_offset``): a study passes the sample.
+
+    Raises
+    ------
+    CalibrationError
+        Listing every bad pose, a rank-deficient design (before anything runs), every hold
+        that failed or did not come to rest, or a failed fit.
+    CosimError
+        If the scenario cannot be run.
+    """
+    setup = experiment_setup(scenario, fmu_dir)
+    poses = settings.poses if settings.poses is not None else default_poses(setup.nominal)
+    noise = Noise(settings.noise_x, settings.noise_zeta)
+    problems = _design_problems(poses, setup, settings, noise)
+    if problems:
+        raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
+    commands = [pose_command(x, setup.nominal, settings.min_tension, 1e3) for x in poses]
+    holds = [hold_pose(setup, c, settings) for c in commands]
+    problems = hold_problems(holds, settings)
+    if problems:
+        raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
+    rng = np.random.default_rng([settings.seed, seed_offset])
+    measured = with_noise([h.measurement for h in holds], noise, rng)
+    return Calibration(settings, setup, tuple(poses), measured,
+                       identify(measured, setup.nominal, noise))
