@@ -66,6 +66,24 @@ def _export(args) -> int:
     return 0
 
 
+def _calibrate(args) -> int:
+    from .calibration import calibrate
+    from .calibration.output import write_calibration
+    from .schema import Problems, Table, CalibrationSettings, load_scenario
+    scenario = load_scenario(args.scenario)
+    given = {k: getattr(args, k) for k in CalibrationSettings.CHECKS if getattr(args, k, None) is not None}
+    problems = Problems("command line")
+    settings = CalibrationSettings.from_table(Table(problems, "calibrate", given))
+    problems.raise_if_any()
+    cal = calibrate(scenario, settings, args.fmus)
+    written = write_calibration(cal, args.out, scenario.source)
+    ident = cal.result.identifiability
+    print(f"{scenario.name}: {len(cal.poses)} poses, rank {ident.rank}, condition "
+          f"{ident.condition:.4g}, s^2 = {cal.result.residual_variance:.3g}; wrote "
+          f"{', '.join(written.values())}")
+    return 0
+
+
 def _study(args) -> int:
     from .study.cli import study_command
     return study_command(args)
@@ -127,6 +145,25 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and cable lengths are resolved to plain numbers.")
     _scenario_arguments(p)
     p.set_defaults(func=_export)
+
+    p = sub.add_parser("calibrate", help="identify the plant's geometry, stiffness and mass",
+                       description="Hold the scenario's plant at each pose, record the winch "
+                                   "angles, the commanded torques and the EE position as an "
+                                   "external instrument measures it, and identify b, r, q0, "
+                                   "ES and m by least squares; write DIR/calibration.toml (a "
+                                   "parameter file for [model] parameters), DIR/report.md and "
+                                   "DIR/residuals.png.")
+    _scenario_arguments(p)
+    p.add_argument("--poses", help="pose file (poses = [[x, y, z], ...] in m; default: 12 "
+                                   "poses over the workspace)")
+    p.add_argument("--noise-x", dest="noise_x", type=float, help="instrument noise per axis [m] "
+                                                                 "(default 5e-5)")
+    p.add_argument("--noise-zeta", dest="noise_zeta", type=float,
+                   help="motor torque noise [N.m] (default 1e-3)")
+    p.add_argument("--seed", type=int, help="seed of the noise (default 0)")
+    p.add_argument("--hold-time", dest="hold_time", type=float,
+                   help="how long each pose is held [s] (default 8)")
+    p.set_defaults(func=_calibrate)
 
     from .study.cli import add_study_arguments, add_tune_arguments
     p = sub.add_parser("study", help="run a study (model mismatch, sweeps) on Dask",

@@ -3,6 +3,7 @@ and payload mass of the plant from an external instrument's measurements (docs/c
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
@@ -14,7 +15,7 @@ from .model import (N_PARAMETERS, CalibrationError, Measurement, PoseCommand, po
                     pose_problems)
 from .poses import default_poses
 
-__all__ = ["Calibration", "CalibrationError", "calibrate"]
+__all__ = ["Calibration", "CalibrationError", "calibrate", "calibrated_scenario"]
 
 #: Fewest poses: 6 K measurements for 17 unknowns, and at least 7 left for the residual variance.
 MIN_POSES = 4
@@ -71,3 +72,20 @@ def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
     measured = with_noise([h.measurement for h in holds], noise, rng)
     return Calibration(settings, setup, tuple(poses), measured,
                        identify(measured, setup.nominal, noise))
+
+
+#: This process's calibrations by what determines them: a study's strategies share a sample's.
+_DONE: dict = {}
+
+
+def calibrated_scenario(scenario: Scenario, settings: CalibrationSettings, sample: int) -> Scenario:
+    """``scenario`` with the reference FMU's model calibrated on its plant (noise seeded by
+    ``settings.seed`` and ``sample``); the FMUs of every role must be given in the scenario."""
+    from .output import reference_parameters
+    key = repr((scenario.fmus, scenario.robot, scenario.parameters, scenario.model_parameters,
+                scenario.simulation.step_size, settings, sample))
+    if key not in _DONE:
+        if len(_DONE) >= 1024:  # a few hundred numbers each; a long study would grow it
+            _DONE.clear()
+        _DONE[key] = reference_parameters(calibrate(scenario, settings, None, seed_offset=sample))
+    return dataclasses.replace(scenario, model_parameters=_DONE[key])

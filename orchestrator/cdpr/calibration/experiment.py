@@ -42,6 +42,7 @@ class ExperimentSetup(NamedTuple):
     plant_values: dict  # the scenario's plant parameters, by FMI name
     home_l0: tuple  # the reference FMU's l0, on which the plant is homed [m]
     nominal: RobotParams  # the reference FMU's robot model, homed on home_l0
+    d_cable: float  # the reference FMU's cable diameter [m]
     plant: RobotParams  # the plant's data (the truth, if the plant is our CdprPlant)
 
 
@@ -54,11 +55,16 @@ class Hold(NamedTuple):
     error: str | None  # why the hold failed, or None
 
 
-def robot_values(variables: dict, values: dict, l0) -> RobotParams:
-    """RobotParams of an FMU from its model description's start values and ``values``."""
-    v = {n: float(var.start) for n, var in variables.items()
-         if var.type == "Real" and var.start is not None}
-    v.update(values)
+def real_values(variables: dict, values: dict) -> dict:
+    """An FMU's Real values: its model description's start values updated with ``values``."""
+    out = {n: float(var.start) for n, var in variables.items()
+           if var.type == "Real" and var.start is not None}
+    out.update(values)
+    return out
+
+
+def robot_values(v: dict, l0) -> RobotParams:
+    """RobotParams from an FMU's values by FMI name (:func:`real_values`)."""
     vec = lambda name: [v[f"{name}[{i}]"] for i in (1, 2, 3)]  # noqa: E731
     return RobotParams(b=[[v[f"b[{i},{j}]"] for j in (1, 2, 3)] for i in (1, 2, 3)],
                        mass=v["m"], gravity=v["g"], es=cable_stiffness_product(v["E"], v["d_cable"]),
@@ -80,11 +86,12 @@ def experiment_setup(scenario: Scenario, fmu_dir) -> ExperimentSetup:
     home = tuple(initial[f"plant.l0[{i}]"] for i in (1, 2, 3))
     variables = variables_of(execution.system.fmus)
     params = execution.parameters
+    reference = real_values(variables["reference"], params["reference"])
     return ExperimentSetup(
         fmus={r: execution.system.fmus[r] for r in HOLD_ORDER},
         step_size=scenario.simulation.step_size, plant_values=dict(params["plant"]), home_l0=home,
-        nominal=robot_values(variables["reference"], params["reference"], home),
-        plant=robot_values(variables["plant"], params["plant"], home))
+        nominal=robot_values(reference, home), d_cable=reference["d_cable"],
+        plant=robot_values(real_values(variables["plant"], params["plant"]), home))
 
 
 def _hold_parameters(setup: ExperimentSetup, command: PoseCommand, s: CalibrationSettings) -> dict:

@@ -21,6 +21,8 @@ from components.physics.plant import X, holding_torques, rest_state
 from components.physics.reference import (ReferenceModelError, ReferenceParams,
                                           elasto_static_reference, feed_forward)
 
+from ...core.errors import CosimError
+
 #: The unknowns, in the order of the parameter vector, by the reference FMU's FMI names
 #: (ES is the axial rigidity E pi d_cable^2 / 4 [N]).
 PARAMETER_NAMES = tuple([f"b[{i},{j}]" for i in (1, 2, 3) for j in (1, 2, 3)]
@@ -30,7 +32,7 @@ PARAMETER_UNITS = ("m",) * 9 + ("m/rad",) * 3 + ("rad",) * 3 + ("N", "kg")
 N_PARAMETERS = len(PARAMETER_NAMES)
 
 
-class CalibrationError(ValueError):
+class CalibrationError(CosimError):
     """The calibration cannot be done as asked; the message lists every problem."""
 
 

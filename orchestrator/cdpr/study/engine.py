@@ -93,6 +93,9 @@ def run_sample(task: Task, blobs: dict) -> SampleRow:
     try:
         fmus = {role: local_fmu(ref, blobs[ref.digest]) for role, ref in task.fmus.items()}
         scenario = dataclasses.replace(task.sample_scenario, fmus=fmus)
+        if task.calibration is not None:
+            from ..calibration import calibrated_scenario
+            scenario = calibrated_scenario(scenario, task.calibration, task.sample)
         row = _row_of(task, run_in_memory(scenario, None, task.results_csv))
     except CosimError as exc:  # one line in samples.csv, also for several problems
         row = SampleRow(task.sample, task.scenario, "failed", task.values,

@@ -41,6 +41,8 @@ class Task:
         Measures besides the error metrics: ``"ise"`` (the integral of the squared winch error).
     results_csv : str or None
         Where the worker writes the sample's series (``--keep-results``); None: nowhere.
+    calibration : CalibrationSettings or None
+        Calibrate the sample's plant first; the identified model goes to the reference FMU.
     """
 
     sample: int
@@ -50,6 +52,7 @@ class Task:
     fmus: dict
     measures: tuple = ()
     results_csv: str | None = None
+    calibration: object = None
 
     @property
     def key(self) -> tuple:
@@ -200,7 +203,8 @@ def _tasks(study: Study, base: _Base, measures: tuple, results_dir) -> list:
             raise StudyError(*(f"{study.source}: [[vary]]: {p}" for p in exc.problems)) from None
         csv_path = results_file(results_dir, name, k) if results_dir is not None else None
         tasks.append(Task(sample=k, scenario=name, sample_scenario=run, values=values, fmus=refs,
-                          measures=tuple(measures), results_csv=csv_path))
+                          measures=tuple(measures), results_csv=csv_path,
+                          calibration=study.calibration))
     return tasks
 
 
