@@ -823,18 +823,15 @@ def poses_value(value) -> tuple:
     """A list of poses [[x, y, z], ...] [m]."""
     if not isinstance(value, list) or not value:
         raise BadValue(f"expected a non-empty list of poses [[x, y, z], ...] in m, got {_got(value)}")
-    bad = [f"pose {k}: {exc}" for k, v in enumerate(value, start=1) for exc in _pose_problem(v)]
+    bad = []
+    for k, v in enumerate(value, start=1):
+        try:
+            _pose(v)
+        except BadValue as exc:
+            bad.append(f"pose {k}: {exc}")
     if bad:
         raise BadValue("; ".join(bad))
     return tuple(_pose(v) for v in value)
-
-
-def _pose_problem(value) -> list:
-    try:
-        _pose(value)
-    except BadValue as exc:
-        return [str(exc)]
-    return []
 
 
 def load_poses(path) -> tuple:
