@@ -20,19 +20,22 @@ measured speed. The filtered equations are exact wherever the unfiltered ones ar
 
 The unknowns are estimated relative to their initial values, theta_k / theta_k,0, by recursive
 least squares with exponential forgetting (lambda in (0, 1], one update every
-``update_period``): with the regressor rows Phi (3 x 7) and the measured y (3), both divided
-by the assumed torque residual sigma,
+``update_period``), in information form: with the regressor rows Phi (3 x 7) and the measured
+y (3), both divided by the assumed torque residual sigma, and R_0 = P_0^-1 =
+diag(prior_rsd^-2),
 
-    S = Phi P Phi^T + I,   K = P Phi^T S^-1,   theta += K (y - Phi theta),
-    P = (P - K Phi P) / lambda   (lambda only while trace P < trace P_0: no wind-up).
+    R <- lambda R + (1 - lambda) R_0 + Phi^T Phi,   b <- lambda b + (1 - lambda) R_0 1 + Phi^T y,
+    theta = R^-1 b,   P = R^-1.
 
-It converges to the true theta if the regressor is persistently exciting (the sum of
+What is forgotten goes back to the prior, so R stays above (1 - lambda^k) R_0 in directions
+the data do not excite (no wind-up), and there an estimate relaxes to its initial value with
+the forgetting time h / (1 - lambda). The information form has no cancellation (a covariance
+update P - K S K^T loses the digits of P when one update is informative). It converges to the true theta if the regressor is persistently exciting (the sum of
 Phi^T Phi over every window of some length stays above a positive multiple of the identity)
 and the model holds; the relative standard deviation of estimate k is sqrt(P_kk s^2), with s^2
 the forgetting-weighted mean square of the normalised residual. An estimate is published once
-its relative standard deviation is below ``rsd_max`` and held otherwise. After each update
-the estimates are projected onto [bound_low, bound_high] times their initial values (the
-projection keeps the least-squares error from growing: the true value lies inside).
+its relative standard deviation is below ``rsd_max`` and held otherwise, clipped to
+[bound_low, bound_high] times its initial value.
 
 Not observable from these signals: the cable stiffness E A (it does not enter the winch
 equation at rest or in motion once tau is eliminated), the exit points and the drum radii
@@ -51,6 +54,13 @@ N_UNKNOWNS = 7
 MASS, INERTIA, FRICTION = 0, slice(1, 4), slice(4, 7)
 #: Filtered channels, three each: zeta_m, q_m, qd_m, phi, psi, qd_ref.
 CHANNELS = ("zeta", "q", "qd", "phi", "psi", "qd_ref")
+#: No update before WARM_UP filter time constants have passed: the filtered torque and
+#: tensions rise from zero (F's step response reaches 80 % at 3 T), while the noise of the
+#: differentiated speeds is there from the first step.
+WARM_UP = 3.0
+#: The channels that are only differentiated (their filters start settled on their first
+#: value); the others enter as they are (their filters start at zero).
+DIFFERENTIATED = ("q", "qd", "qd_ref")
 
 
 class EstimatorInputs(NamedTuple):
@@ -98,7 +108,7 @@ class EstimatorParams:
     J_init: tuple = (1e-3,) * 3
     f_v_init: tuple = (1e-3,) * 3
     r: tuple = (0.05,) * 3
-    forgetting: float = 0.995
+    forgetting: float = 0.999
     filter_time: float = 0.02
     update_period: float = 0.005
     mass_prior_rsd: float = 1.0
@@ -154,18 +164,23 @@ class EstimatorState(NamedTuple):
     """Everything the estimator carries from one communication point to the next.
 
     ``filters`` holds, per channel of :data:`CHANNELS` and winch, the filter's two stages
-    (36 floats); ``theta`` the relative estimates, ``cov`` P row-major (49 floats),
-    ``residual_var`` s^2 and ``residual_weight`` the weight of the residuals it averages
-    (the initial s^2 = 1 counts as one), ``since_update`` the time since the last update [s], and
+    (36 floats); ``info`` the information matrix R = P^-1 row-major (49 floats), ``vector``
+    b = R theta, ``theta`` the relative estimates and ``variance`` the diagonal of P,
+    ``residual_var`` s^2 and ``residual_weight`` the weight of the innovations it averages
+    (the initial s^2 = 1 counts as one), ``since_update`` the time since the last update and
+    ``elapsed`` since the first step [s], and
     ``published`` the estimates last published (absolute, SI).
     """
 
     filters: tuple
+    info: tuple
+    vector: tuple
     theta: tuple
-    cov: tuple
+    variance: tuple
     residual_var: float
     residual_weight: float
     since_update: float
+    elapsed: float
     published: tuple
 
 
@@ -174,15 +189,24 @@ def _channel_values(inputs: EstimatorInputs) -> list:
 
 
 def initial_state(inputs: EstimatorInputs, p: EstimatorParams) -> EstimatorState:
-    """At rest: every filter settled on the first inputs, the estimates at their initial
-    values with P_0 = diag(prior_rsd^2)."""
+    """The state at the first step: the estimates at their initial values, P_0 =
+    diag(prior_rsd^2), and the filters as if every signal had been zero before it.
+
+    The winch equation holds from the first step on, not before: a filter settled on the
+    first torque would carry a history in which it held (at rest, with the model's torque
+    and not the one the payload needs), and bias the first estimates. Zero before the first
+    step is exact instead, by linearity. The differentiated channels (angles, speeds) are
+    continuous: their filters start settled on their first values, which is the same for
+    their derivatives.
+    """
     filters = []
-    for value in _channel_values(inputs):
-        filters += [value, value]
-    prior = p.prior_rsd
-    cov = tuple(prior[j] ** 2 if j == k else 0.0
-                for j in range(N_UNKNOWNS) for k in range(N_UNKNOWNS))
-    return EstimatorState(tuple(filters), (1.0,) * N_UNKNOWNS, cov, 1.0, 1.0, 0.0, p.initial)
+    for k, value in enumerate(_channel_values(inputs)):
+        start = value if CHANNELS[k // 3] in DIFFERENTIATED else 0.0
+        filters += [start, start]
+    prior = [1.0 / v ** 2 for v in p.prior_rsd]
+    info = tuple(prior[j] if j == k else 0.0 for j in range(N_UNKNOWNS) for k in range(N_UNKNOWNS))
+    return EstimatorState(tuple(filters), info, tuple(prior), (1.0,) * N_UNKNOWNS,
+                          tuple(v ** 2 for v in p.prior_rsd), 1.0, 1.0, 0.0, 0.0, p.initial)
 
 
 def filter_step(filters, inputs: EstimatorInputs, h: float, time_constant: float) -> tuple:
@@ -232,70 +256,110 @@ def regression(filters, accel_gain, p: EstimatorParams) -> tuple[list, list]:
     return y, rows
 
 
-def _inverse3(s) -> list:
-    (a, b, c), (d, e, f), (g, h, k) = s
-    det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g)
-    return [[(e * k - f * h) / det, (c * h - b * k) / det, (b * f - c * e) / det],
-            [(f * g - d * k) / det, (a * k - c * g) / det, (c * d - a * f) / det],
-            [(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det]]
+def _cholesky(a) -> list:
+    """Lower-triangular L with L L^T = a (a symmetric positive definite, as lists of rows)."""
+    n = len(a)
+    low = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+            low[i][j] = math.sqrt(acc) if i == j else acc / low[j][j]
+    return low
 
 
-def rls_update(theta, cov, y, rows, forgetting: float, cov_trace_max: float):
-    """One recursive least-squares update with a 3-vector measurement.
-
-    Returns
-    -------
-    theta : tuple of 7 floats
-        Updated relative estimates.
-    cov : tuple of 49 floats
-        Updated P, row-major, symmetric.
-    residual : list of 3 floats
-        The a-posteriori residual y - Phi theta, with the updated theta (normalised).
-    """
-    n = N_UNKNOWNS
-    P = [list(cov[j * n:(j + 1) * n]) for j in range(n)]
-    pht = [[sum(P[j][c] * v for c, v in row.items()) for row in rows] for j in range(n)]
-    s = [[sum(v * pht[c][b] for c, v in rows[a].items()) + (1.0 if a == b else 0.0)
-          for b in range(3)] for a in range(3)]
-    s_inv = _inverse3(s)
-    gain = [[sum(pht[j][b] * s_inv[b][a] for b in range(3)) for a in range(3)] for j in range(n)]
-    residual = [y[a] - sum(theta[c] * v for c, v in rows[a].items()) for a in range(3)]
-    theta = tuple(theta[j] + sum(gain[j][a] * residual[a] for a in range(3)) for j in range(n))
-    residual = [y[a] - sum(theta[c] * v for c, v in rows[a].items()) for a in range(3)]
-    trace = sum(P[j][j] for j in range(n))
-    scale = 1.0 / forgetting if trace < cov_trace_max else 1.0
-    new = []
+def _lower_inverse(low) -> list:
+    """The inverse of a lower-triangular matrix (lower-triangular too)."""
+    n = len(low)
+    inv = [[0.0] * n for _ in range(n)]
     for j in range(n):
-        for k in range(n):
-            pjk = P[j][k] - sum(gain[j][a] * pht[k][a] for a in range(3))
-            pkj = P[k][j] - sum(gain[k][a] * pht[j][a] for a in range(3))
-            new.append(0.5 * (pjk + pkj) * scale)
-    return theta, tuple(new), residual
+        inv[j][j] = 1.0 / low[j][j]
+        for i in range(j + 1, n):
+            inv[i][j] = -sum(low[i][k] * inv[k][j] for k in range(j, i)) / low[i][i]
+    return inv
 
 
-def relative_std(state: EstimatorState) -> tuple:
+def _whitened(inv_low, row: dict) -> list:
+    """L^-1 phi for a sparse row phi {column: value}."""
+    return [sum(inv_low[i][c] * v for c, v in row.items() if c <= i) for i in range(len(inv_low))]
+
+
+def _normalized_innovation(info, theta, y, rows) -> float:
+    """e^T S^-1 e / 3 with e = y - Phi theta and S = Phi R^-1 Phi^T + I, before the update."""
+    inv_low = _lower_inverse(_cholesky(info))
+    w = [_whitened(inv_low, row) for row in rows]
+    s = [[sum(a * b for a, b in zip(w[i], w[j])) + (1.0 if i == j else 0.0) for j in range(3)]
+         for i in range(3)]
+    e = [y[i] - sum(theta[c] * v for c, v in rows[i].items()) for i in range(3)]
+    s_low = _cholesky(s)
+    z = []  # S^-1/2 e by forward substitution
+    for i in range(3):
+        z.append((e[i] - sum(s_low[i][k] * z[k] for k in range(i))) / s_low[i][i])
+    return sum(v * v for v in z) / 3.0
+
+
+def information_update(info, vector, y, rows, forgetting: float, prior_info) -> tuple:
+    """One update of the information matrix R = P^-1 and vector b = R theta.
+
+    R <- lambda R + (1 - lambda) R_0 + Phi^T Phi and b <- lambda b + (1 - lambda) R_0 theta_0
+    + Phi^T y, with theta_0 = 1 (the initial estimates): exponential forgetting that forgets
+    towards the prior, so that R never becomes singular in a direction the data do not
+    excite (no wind-up). Returns (R, b) as lists.
+    """
+    n, lam = N_UNKNOWNS, forgetting
+    info = [[lam * info[i][j] + ((1.0 - lam) * prior_info[i] if i == j else 0.0)
+             for j in range(n)] for i in range(n)]
+    vector = [lam * vector[i] + (1.0 - lam) * prior_info[i] for i in range(n)]
+    for row, value in zip(rows, y):
+        for i, vi in row.items():
+            vector[i] += vi * value
+            for j, vj in row.items():
+                info[i][j] += vi * vj
+    return info, vector
+
+
+def solve_estimates(info, vector) -> tuple[tuple, tuple]:
+    """theta = R^-1 b and the diagonal of P = R^-1."""
+    inv_low = _lower_inverse(_cholesky(info))
+    n = len(info)
+    half = [sum(inv_low[i][k] * vector[k] for k in range(i + 1)) for i in range(n)]
+    theta = tuple(sum(inv_low[k][i] * half[k] for k in range(i, n)) for i in range(n))
+    variance = tuple(sum(inv_low[k][i] ** 2 for k in range(i, n)) for i in range(n))
+    return theta, variance
+
+
+def relative_std(state: "EstimatorState") -> tuple:
     """Relative standard deviation of each estimate, sqrt(P_kk s^2)."""
-    n, s2 = N_UNKNOWNS, state.residual_var
-    return tuple(math.sqrt(max(state.cov[k * n + k], 0.0) * s2) for k in range(n))
+    return tuple(math.sqrt(v * state.residual_var) for v in state.variance)
+
+
+def _matrix(flat) -> list:
+    n = N_UNKNOWNS
+    return [list(flat[i * n:(i + 1) * n]) for i in range(n)]
 
 
 def _published(theta, rsd, previous, p: EstimatorParams) -> tuple:
-    return tuple(init * value if rsd[k] <= p.rsd_max else previous[k]
-                 for k, (value, init) in enumerate(zip(theta, p.initial)))
+    """Each estimate, within its bounds, once its relative standard deviation is at most
+    rsd_max; the one published before otherwise."""
+    return tuple(init * min(max(value, p.bound_low), p.bound_high) if rsd[k] <= p.rsd_max
+                 else previous[k] for k, (value, init) in enumerate(zip(theta, p.initial)))
 
 
 def estimator_step(state: EstimatorState, inputs: EstimatorInputs, h: float,
                    p: EstimatorParams) -> EstimatorState:
     """Advance the estimator over a communication step h [s], the inputs held over it."""
     filters = filter_step(state.filters, inputs, h, p.filter_time)
-    since = state.since_update + h
-    if since < p.update_period * (1.0 - 1e-9):
-        return state._replace(filters=filters, since_update=since)
+    since, elapsed = state.since_update + h, state.elapsed + h
+    warming_up = elapsed < WARM_UP * p.filter_time * (1.0 - 1e-9)
+    if warming_up or since < p.update_period * (1.0 - 1e-9):
+        return state._replace(filters=filters, since_update=since, elapsed=elapsed)
     y, rows = regression(filters, inputs.accel_gain, p)
-    trace_max = sum(v * v for v in p.prior_rsd)
-    theta, cov, residual = rls_update(state.theta, state.cov, y, rows, p.forgetting, trace_max)
-    theta = tuple(min(max(v, p.bound_low), p.bound_high) for v in theta)
+    info = _matrix(state.info)
+    innovation = _normalized_innovation(info, state.theta, y, rows)
+    info, vector = information_update(info, state.vector, y, rows, p.forgetting,
+                                      [1.0 / v ** 2 for v in p.prior_rsd])
+    theta, variance = solve_estimates(info, vector)
     weight = p.forgetting * state.residual_weight + 1.0
-    s2 = state.residual_var + (sum(e * e for e in residual) / 3.0 - state.residual_var) / weight
-    new = EstimatorState(filters, theta, cov, s2, weight, 0.0, state.published)
+    s2 = state.residual_var + (innovation - state.residual_var) / weight
+    new = EstimatorState(filters, tuple(v for r in info for v in r), tuple(vector), theta,
+                         variance, s2, weight, 0.0, elapsed, state.published)
     return new._replace(published=_published(theta, relative_std(new), state.published, p))
