@@ -59,7 +59,8 @@ class CdprEstimator(CdprSlave):
         self.f_v_hat = t.real("f_v_hat", 3, "output", "N.m.s/rad",
                               "estimated viscous friction of winch {i}",
                               start=defaults.DEFAULT_VISCOUS_FRICTION)
-        rsd = "relative standard deviation of the {} estimate (published while below rsd_max)"
+        rsd = ("standard deviation of the {} estimate relative to its initial value (the "
+               "estimate is published while it is at most rsd_max)")
         self.m_rsd = t.real("m_rsd", (), "output", "1", rsd.format("payload mass"),
                             start=_SETTINGS.mass_prior_rsd)
         self.J_rsd = t.real("J_rsd", 3, "output", "1", rsd.format("winch {i} inertia"),
