@@ -32,7 +32,11 @@ sys.path.insert(0, str(REPO / "tests"))  # other_tools: the libcosim driver of t
 
 from orchestrator.cdpr.export import export  # noqa: E402
 from orchestrator.cdpr.reproduce import ensure_fmus, paper_scenario_dir  # noqa: E402
-from orchestrator.cdpr.roles import DEFAULT_CONNECTIONS, DEFAULT_ORDER  # noqa: E402
+from orchestrator.cdpr.roles import REQUIRED_ROLES, connections_among  # noqa: E402
+
+#: The loop of paper Fig. 1, without the estimator.
+DEFAULT_ORDER = REQUIRED_ROLES
+DEFAULT_CONNECTIONS = connections_among(REQUIRED_ROLES)
 from orchestrator.cdpr.runner import run_scenario  # noqa: E402
 from orchestrator.core.algorithms import Jacobi  # noqa: E402
 from orchestrator.core.execution import Execution  # noqa: E402

@@ -24,7 +24,8 @@ from components.physics import plant as plant_physics
 from components.physics import reference as reference_physics
 from orchestrator.compliance import check_fmu
 
-NAMES = ("CdprReference", "CdprPid", "CdprPlant")
+NAMES = ("CdprReference", "CdprPid", "CdprPlant")  # the loop of paper Fig. 1
+ALL = NAMES + ("CdprEstimator",)
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -97,17 +98,17 @@ def vec(name):
 
 @pytest.fixture(scope="module")
 def paths(fmu_dir):
-    return {n: fmu_dir / f"{n}.fmu" for n in NAMES}
+    return {n: fmu_dir / f"{n}.fmu" for n in ALL}
 
 
 # --- compliance ----------------------------------------------------------------------------
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_validate_fmu_reports_no_problem(paths, name):
     assert validate_fmu(str(paths[name])) == []
     assert check_fmu(paths[name]) == []
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_model_description_declares_units_bounds_and_experiment(paths, name):
     md = read_model_description(str(paths[name]))
     units = {u.name for u in md.unitDefinitions}
@@ -140,7 +141,7 @@ def test_check_reports_a_broken_fmu(tmp_path):
 
 
 # --- life cycle ----------------------------------------------------------------------------
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_lifecycle_100_steps(paths, name):
     fmu = Raw(paths[name], f"{name}_life").init()
     for k in range(100):
@@ -365,7 +366,7 @@ def test_fmpy_simulate_fmu_matches_direct_stepping(paths):
 
 def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, tmp_path):
     """Each FMU carries its code: in a process where this repository's packages, pythonfmu and
-    numpy cannot be imported, all three FMUs run (fmpy drives them through ctypes alone)."""
+    numpy cannot be imported, all four FMUs run (fmpy drives them through ctypes alone)."""
     script = textwrap.dedent(f"""
         import sys
         import fmpy.fmi2 as fmi2  # fmpy uses numpy: read and unzip before the import guard
@@ -398,9 +399,9 @@ def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, t
                           cwd=tmp_path, timeout=120)
     assert proc.returncode == 0, proc.stderr
     last = proc.stdout.strip().splitlines()[-1]  # after the FMUs' warnings (slack cables)
-    assert last.startswith("ok ['_cdpr_pid_"), proc.stdout
+    assert last.startswith("ok ['_cdpr_estimator_"), proc.stdout
     assert last.endswith("[]"), proc.stdout  # none of them was imported
-    assert last.count("_cdpr_") == 3
+    assert last.count("_cdpr_") == len(ALL)
 
 
 def _fmu_python_sources(path):

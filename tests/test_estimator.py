@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from orchestrator.cdpr.runner import run_in_memory, run_scenario
 from orchestrator.cdpr.schema import ScenarioError, parse_scenario
 
 from c_hosts import BARE_ENV, c_master_system
-from test_fmu_classes import get, make, setn
+from test_fmu_classes import get, make
 
 REPO = Path(__file__).resolve().parents[1]
 H = 1e-3
@@ -250,3 +251,24 @@ def test_the_c_master_runs_the_four_fmus_with_an_empty_environment(c_master, tmp
     mine = Results.from_csv(summary["results_csv"]).vector("plant", "x")
     assert theirs.shape == (int(round(stop / H)), 4)
     assert np.max(np.abs(theirs[:, 1:] - mine[1:])) < 1e-9
+
+
+def test_libcosim_runs_the_exported_system_with_the_estimator(tmp_path, fmu_dir):
+    """`cdpr-cosim export` of a scenario with [estimator] and [sensing]: the SSP carries the
+    four FMUs, and libcosim (Jacobi, nanosecond time grid) gives our master's EE path within
+    1e-9 m over 2 s of the mismatched plant."""
+    pytest.importorskip("libcosimpy")
+    from orchestrator.cdpr.export import export
+    from other_tools import run_libcosim
+    stop = 2.0
+    table = estimator_table(stop, "jacobi")
+    table["simulation"]["time_grid"] = "nanoseconds"
+    scenario = parse_scenario(table, source="estimator (Jacobi, ns)")
+    written = export(scenario, tmp_path / "exported", fmu_dir)
+    with zipfile.ZipFile(written["ssp"]) as z:
+        assert {f"resources/{n}.fmu" for n in ("CdprReference", "CdprPid", "CdprPlant",
+                                                 "CdprEstimator")} <= set(z.namelist())
+    ok, theirs = run_libcosim(written["ssp"], int(round(stop / H)))
+    assert ok
+    mine = run_in_memory(scenario, fmu_dir).series
+    assert np.max(np.abs(theirs - np.column_stack([mine[f"plant.x[{i}]"] for i in (1, 2, 3)]))) < 1e-9

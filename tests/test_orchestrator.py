@@ -202,14 +202,15 @@ def test_two_instances_of_one_fmu_in_a_run(tmp_path, fmu_dir):
     from orchestrator.core.algorithms import GaussSeidel
     from orchestrator.core.execution import Execution
     from orchestrator.core.observers import CsvRecorder
-    from orchestrator.cdpr.roles import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS, ROLES
+    from orchestrator.cdpr.roles import (DEFAULT_INIT_COUPLINGS, REQUIRED_ROLES, ROLES,
+                                         connections_among)
     from orchestrator.core.system import Connection, System
     fmus = {"reference": fmu_dir / "CdprReference.fmu", "pid": fmu_dir / "CdprPid.fmu",
             "plant": fmu_dir / "CdprPlant.fmu", "twin": fmu_dir / "CdprPlant.fmu"}
     twin_in = tuple(Connection("pid", f"zeta_m[{i}]", "twin", f"zeta[{i}]") for i in (1, 2, 3))
     twin_init = tuple(dataclasses.replace(c, target="twin") for c in DEFAULT_INIT_COUPLINGS)
     system = System(fmus={k: str(v) for k, v in fmus.items()},
-                    connections=DEFAULT_CONNECTIONS + twin_in,
+                    connections=connections_among(REQUIRED_ROLES) + twin_in,
                     init_couplings=DEFAULT_INIT_COUPLINGS + twin_init,
                     order=("reference", "pid", "plant", "twin"),
                     interfaces={inst: (f"role '{role}'", ROLES[role]) for inst, role in
@@ -560,7 +561,7 @@ def test_cli_run_and_check(tmp_path, fmu_dir):
     assert summary["status"] == "completed" and summary["steps"] == 100
     assert len(Results.from_csv(tmp_path / "out" / "results.csv")) == 101
     ok = cli("check", *[str(p) for p in sorted(fmu_dir.glob("*.fmu"))])
-    assert ok.returncode == 0 and "no problem found in 3 FMU(s)" in ok.stdout
+    assert ok.returncode == 0 and "no problem found in 4 FMU(s)" in ok.stdout
     bad = tmp_path / "bad.fmu"
     bad.write_text("x")
     proc = cli("check", str(bad))

@@ -252,7 +252,7 @@ def test_each_fmu_ships_what_it_runs_and_nothing_else(tmp_path, fmu_dir):
     script = textwrap.dedent(f"""
         import json, sys
         from fmpy import simulate_fmu
-        for name in ("CdprReference", "CdprPid", "CdprPlant"):
+        for name in {list(build.FMUS)!r}:
             simulate_fmu({str(fmu_dir)!r} + f"/{{name}}.fmu", stop_time=0.002, step_size=1e-3)
         print(json.dumps(sorted(m for m in sys.modules if m.startswith("_cdpr_"))))
     """)
@@ -271,7 +271,7 @@ def test_each_fmu_ships_what_it_runs_and_nothing_else(tmp_path, fmu_dir):
         assert set(modules) == reachable, (name, set(modules) ^ reachable)
         assert {m for m in loaded if m.startswith(root)} <= set(modules)
         assert f"{root}.{module}" in loaded
-        if name == "CdprPid":
+        if name in ("CdprPid", "CdprEstimator"):
             physics = {m.rsplit(".", 1)[1] for m in modules if ".physics." in m}
             assert not physics & {"plant", "reference", "trajectory", "closed_loop"}, physics
         assert not {m.rsplit(".", 1)[-1] for m in modules} & {"builder", "csvbuilder", "deploy",

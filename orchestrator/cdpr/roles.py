@@ -81,6 +81,11 @@ DEFAULT_CONNECTIONS = tuple(
 DEFAULT_INIT_COUPLINGS = tuple(_wire("reference", ["q_ref", "l0"], "plant", ["q_init", "l0"]))
 
 
+def connections_among(roles) -> tuple:
+    """The default connections whose source and target are both among ``roles``."""
+    return tuple(c for c in DEFAULT_CONNECTIONS if {c.source, c.target} <= set(roles))
+
+
 def cdpr_system(fmus: dict) -> System:
     """The CDPR system with the FMUs of each role (role -> path), wired as in paper Fig. 1;
     the connections of a role that ``fmus`` leaves out (the estimator) are left out too."""
@@ -90,6 +95,4 @@ def cdpr_system(fmus: dict) -> System:
         interfaces["reference"] = ("role 'reference' with an estimator",
                                    ROLES["reference"] + ESTIMATES_PORTS)
     return System(fmus=dict(fmus), order=roles, interfaces=interfaces,
-                  connections=tuple(c for c in DEFAULT_CONNECTIONS
-                                    if c.source in fmus and c.target in fmus),
-                  init_couplings=DEFAULT_INIT_COUPLINGS)
+                  connections=connections_among(roles), init_couplings=DEFAULT_INIT_COUPLINGS)

@@ -20,7 +20,7 @@ from ...core.algorithms import ALGORITHMS
 from ...core.execution import Execution
 from ...core.observers import TimeSeriesObserver
 from ...core.system import System
-from ..roles import DEFAULT_CONNECTIONS
+from ..roles import connections_among
 from ..runner import prepare, variables_of
 from ..schema import CalibrationSettings, Scenario
 from .identify import Noise
@@ -28,8 +28,7 @@ from .model import Measurement, PoseCommand
 
 #: The hold: the PID and the plant, wired as in the CDPR system without the reference FMU.
 HOLD_ORDER = ("pid", "plant")
-HOLD_CONNECTIONS = tuple(c for c in DEFAULT_CONNECTIONS
-                         if {c.source, c.target} <= {"pid", "plant"})
+HOLD_CONNECTIONS = connections_among(HOLD_ORDER)
 _VECTORS = {"plant": ("q", "qd", "x", "v", "tau"), "pid": ("zeta_m",)}
 RECORDED = tuple((inst, f"{name}[{i}]") for inst, names in _VECTORS.items() for name in names
                  for i in (1, 2, 3))
