@@ -1001,8 +1001,12 @@ class CalibrationSettings:
     hold_kp, hold_kd : float
         PD gains that hold the winches [N m/rad, N m s/rad] (no integral: the rest is
         recorded as it is).
+    average_time : float
+        The readings are the means over the last ``average_time`` of the hold [s] (encoders
+        and motors may be noisy; the plant's ``[sensing]``).
     still_speed : float
-        The hold counts as still when the EE speed and every r qd are below this [m/s].
+        The hold counts as still when the EE's mean velocity over that time is below this
+        [m/s] (its drift: with noisy encoders the hold jitters about the pose).
     min_tension : float
         Smallest cable tension [N] the nominal model may need at a pose; less is a slack cable.
     """
@@ -1014,13 +1018,15 @@ class CalibrationSettings:
     hold_time: float = 8.0
     hold_kp: float = 20.0
     hold_kd: float = 1.0
+    average_time: float = 1.0
     still_speed: float = 1e-6
     min_tension: float = 1.0
 
     CHECKS: ClassVar[dict] = {
         "poses": None, "noise_x": positive(number, "m"), "noise_zeta": positive(number, "N.m"),
         "seed": whole, "hold_time": positive(number, "s"), "hold_kp": positive(number, "N.m/rad"),
-        "hold_kd": positive(number, "N.m.s/rad"), "still_speed": positive(number, "m/s"),
+        "hold_kd": positive(number, "N.m.s/rad"), "average_time": positive(number, "s"),
+        "still_speed": positive(number, "m/s"),
         "min_tension": positive(number, "N")}
 
     @classmethod
@@ -1029,6 +1035,9 @@ class CalibrationSettings:
                   for k, check in cls.CHECKS.items() if check is not None}
         if values["seed"] < 0:
             table.fail("seed", f"{values['seed']} is not allowed; it must be >= 0")
+        if values["average_time"] > values["hold_time"] and table.ok("average_time", "hold_time"):
+            table.fail("average_time", f"{values['average_time']!r} s is longer than hold_time "
+                       f"= {values['hold_time']!r} s; it must be at most that")
         poses = table.read("poses", lambda v: _poses_setting(v, base_dir), None)
         return cls(poses=poses, **values)
 

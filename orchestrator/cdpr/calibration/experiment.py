@@ -51,7 +51,7 @@ class Hold(NamedTuple):
 
     measurement: Measurement
     tau: tuple  # plant cable tensions [N]
-    speed: float  # largest of |v| and r |qd| at the end [m/s]
+    speed: float  # |mean EE velocity| over the averaging time [m/s]
     error: str | None  # why the hold failed, or None
 
 
@@ -105,21 +105,22 @@ def _hold_parameters(setup: ExperimentSetup, command: PoseCommand, s: Calibratio
 
 
 def hold_pose(setup: ExperimentSetup, command: PoseCommand, s: CalibrationSettings) -> Hold:
-    """Hold one pose for ``s.hold_time`` and read the plant and the PID at the end."""
+    """Hold one pose for ``s.hold_time``; the readings are the means over its last
+    ``s.average_time``, the speed that of the EE's mean velocity over that time (its drift:
+    with noisy encoders the hold jitters about the pose)."""
     system = System(fmus=setup.fmus, connections=HOLD_CONNECTIONS, order=HOLD_ORDER)
     recorder = TimeSeriesObserver(RECORDED)
     outcome = Execution(system, ALGORITHMS["gauss-seidel"](), 0.0, s.hold_time, setup.step_size,
                         _hold_parameters(setup, command, s), [recorder]).run()
     series = recorder.series()
-    last = {name: float(col[-1]) for name, col in series.items()} if len(series["time"]) else {}
-    vec = lambda inst, name: tuple(last.get(f"{inst}.{name}[{i}]", float("nan"))  # noqa: E731
-                                   for i in (1, 2, 3))
-    r = setup.nominal.r
-    speed = max([float(np.linalg.norm(vec("plant", "v")))]
-                + [abs(r[i] * w) for i, w in enumerate(vec("plant", "qd"))])
+    n = max(1, int(round(s.average_time / setup.step_size)))
+    tail = {name: np.asarray(col[-n:], dtype=float) for name, col in series.items()}
+    mean = lambda inst, name: tuple(float(np.mean(tail[f"{inst}.{name}[{i}]"]))  # noqa: E731
+                                    if len(tail["time"]) else float("nan") for i in (1, 2, 3))
+    speed = float(np.linalg.norm(mean("plant", "v")))  # the drift; noise averages out
     error = None if outcome.status == "completed" else outcome.error["message"]
-    return Hold(Measurement(vec("plant", "q"), vec("pid", "zeta_m"), vec("plant", "x")),
-                vec("plant", "tau"), speed, error)
+    return Hold(Measurement(mean("plant", "q"), mean("pid", "zeta_m"), mean("plant", "x")),
+                mean("plant", "tau"), speed, error)
 
 
 def hold_problems(holds, s: CalibrationSettings) -> list[str]:
