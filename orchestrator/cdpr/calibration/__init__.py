@@ -11,8 +11,7 @@ import numpy as np
 from ..schema import CalibrationSettings, Scenario
 from .experiment import ExperimentSetup, experiment_setup, hold_pose, hold_problems, with_noise
 from .identify import Identification, Noise, design_identifiability, identify, rank_problem
-from .model import (N_PARAMETERS, CalibrationError, Measurement, PoseCommand, pose_command,
-                    pose_problems)
+from .model import N_PARAMETERS, CalibrationError, pose_command, pose_problems
 from .poses import default_poses
 
 __all__ = ["Calibration", "CalibrationError", "calibrate", "calibrated_scenario"]
