@@ -81,8 +81,12 @@ def calibrated_scenario(scenario: Scenario, settings: CalibrationSettings, sampl
     """``scenario`` with the reference FMU's model calibrated on its plant (noise seeded by
     ``settings.seed`` and ``sample``); the FMUs of every role must be given in the scenario."""
     from .output import reference_parameters
-    key = repr((scenario.fmus, scenario.robot, scenario.parameters, scenario.model_parameters,
-                scenario.simulation.step_size, settings, sample))
+    # What the experiment depends on: not the controller, not the estimator (a study's
+    # strategies with and without it share their sample's calibration).
+    key = repr(({r: scenario.fmus.get(r) for r in ("reference", "pid", "plant")}, scenario.robot,
+                {r: scenario.parameters.get(r) for r in ("reference", "plant")},
+                scenario.model_parameters, scenario.sensing, scenario.simulation.step_size,
+                settings, sample))
     if key not in _DONE:
         if len(_DONE) >= 1024:  # a few hundred numbers each; a long study would grow it
             _DONE.clear()
