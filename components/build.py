@@ -42,7 +42,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 #: FMU file stem -> slave module in this package (and the class it defines).
-FMUS = {"CdprReference": "cdpr_reference", "CdprPid": "cdpr_pid", "CdprPlant": "cdpr_plant"}
+FMUS = {"CdprReference": "cdpr_reference", "CdprPid": "cdpr_pid", "CdprPlant": "cdpr_plant",
+        "CdprCablePlant": "cdpr_cable_plant"}
 DEFAULT_OUT = Path("fmus")
 #: What of this package may go into an FMU (the import graph picks from it).
 _CANDIDATES = ("__init__.py", "fmi_support.py", "pythonfmu_api.py", "cdpr_variables.py", "physics")

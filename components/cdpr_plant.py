@@ -19,10 +19,15 @@ def _default_l0() -> tuple[float, float, float]:
     return cable_vectors(start_point(HelixParams()), DEFAULT_EXIT_POINTS)[0]
 
 
+def default_robot() -> RobotParams:
+    """The robot of the parameters' start values, homed at the default trajectory start."""
+    return RobotParams(l0=_default_l0())
+
+
 def _default_holding_torques() -> tuple[float, float, float]:
     """Motor torques that hold the default robot at rest at its default pose (q = 0, at the
     static equilibrium below the trajectory start), so that the plant run alone stands still."""
-    robot = RobotParams(l0=_default_l0())
+    robot = default_robot()
     return plant.holding_torques(plant.rest_state((0.0, 0.0, 0.0), robot), robot)
 
 
@@ -31,6 +36,10 @@ class CdprPlant(CdprSlave):
 
     description = ("3-cable CDPR plant: point-mass end-effector on elastic unilateral cables "
                    "with winch dynamics (Baklouti et al., ROMANSY 2018, eqs. 7-8)")
+    #: What tau and h_max mean here (a plant with another model of the cables says its own).
+    tau_description = "tension tau_ed of cable {i} (paper eq. 7)"
+    h_max_description = ("largest internal RK4 step; each communication step is split into "
+                         "equal substeps no longer than this")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -44,7 +53,7 @@ class CdprPlant(CdprSlave):
         self.qd = t.real("qd", 3, "output", "rad/s", "winch speed of winch {i} (encoder)")
         self.x = t.real("x", 3, "output", "m", "EE position x_ed^m, coordinate {axis}")
         self.v = t.real("v", 3, "output", "m/s", "EE velocity, coordinate {axis}")
-        self.tau = t.real("tau", 3, "output", "N", "tension tau_ed of cable {i} (paper eq. 7)")
+        self.tau = t.real("tau", 3, "output", "N", self.tau_description)
         declare_robot_parameters(t)
         self.l0 = t.real("l0", 3, "parameter", "m",
                          "unstretched length l0 of cable {i} at q = q0 (paper eq. 1)",
@@ -52,9 +61,8 @@ class CdprPlant(CdprSlave):
         self.q_init = t.real("q_init", 3, "parameter", "rad",
                              "winch angle of winch {i} at t = 0; the EE starts at rest at the "
                              "static equilibrium these angles give")
-        self.h_max = t.real("h_max", (), "parameter", "s",
-                            "largest internal RK4 step; each communication step is split into "
-                            "equal substeps no longer than this", start=1e-3, low=1e-9)
+        self.h_max = t.real("h_max", (), "parameter", "s", self.h_max_description,
+                            start=1e-3, low=1e-9)
         # It starts at rest (qd = v = 0) at the static equilibrium of q_init, under gravity
         # and f_ext; the torque zeta acts on the winch accelerations only.
         t.depends_initially(["x", "tau"], ["b", "m", "g", "E", "d_cable", "r", "q0", "l0",
@@ -101,6 +109,10 @@ class CdprPlant(CdprSlave):
         y = self._y
         self.x[:], self.v[:], self.q[:], self.qd[:] = y[plant.X], y[plant.V], y[plant.Q], y[plant.QD]
         _, tau = plant.plant_rhs(self._time, y, (*self.zeta, *self.f_ext), self._params)
+        self._report_tensions(tau, time)
+
+    def _report_tensions(self, tau, time) -> None:
+        """Publish the tensions; warn when a cable goes slack (from exit of initialization on)."""
         self.tau[:] = tau
         slack = [t <= 0.0 for t in tau]
         # During initialization mode the parameters may still change: warn from exit on.

@@ -226,8 +226,13 @@ def strain_energy(lengths, l_u, p: RobotParams) -> tuple[float, float, float]:
     is held. With the winch moving, the paper's law is not a potential in (L, l_u): it keeps
     ES / L, not ES / l_u, as the stiffness, so energy is exactly conserved only at fixed l_u.
     """
-    return tuple(p.es * ((L - lu) - lu * math.log(L / lu)) if L > lu else 0.0
-                 for L, lu in zip(lengths, l_u))
+    return tuple(segment_strain_energy(p.es, L, lu) for L, lu in zip(lengths, l_u))
+
+
+def segment_strain_energy(es: float, length: float, l_u: float) -> float:
+    """Strain energy [J] of a cable (or segment) of length L and unstretched length l_u at fixed
+    l_u: ES ((L - l_u) - l_u ln(L / l_u)), 0 if slack (its L-derivative is ES (L - l_u) / L)."""
+    return es * ((length - l_u) - l_u * math.log(length / l_u)) if length > l_u else 0.0
 
 
 def mechanical_energy(y, zeta, f_ext, p: RobotParams) -> float:

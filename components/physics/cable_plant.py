@@ -1,0 +1,530 @@
+"""CDPR plant whose cables have mass: each cable a chain of N lumped masses (docs/cable-plant.md).
+
+The end-effector, winches, exit points and cable law are those of :mod:`.plant` (paper eqs. 1,
+5, 7, 8). Cable i runs from its exit point P_0 = b_i through N nodes P_1 .. P_N to the EE,
+P_{N+1} = x, in N + 1 segments. The unstretched length l_u = l0 + r (q0 - q) paid out by the
+winch is shared equally, l = l_u / (N + 1) per segment, and segment s (from P_s down to
+P_{s+1}, length L_s, unit vector u_s pointing up, towards the winch) pulls with the paper's law
+
+    T_s = max(0, ES (L_s - l) / L_s + c_s (dL_s/dt - dl/dt)),   c_s = (N + 1) c_damp,
+
+so that a straight chain has exactly CdprPlant's tension ES (L - l_u) / L and damping. Each node
+carries the mass of one segment, m_n = mu l, mu the linear density [kg/m]; the EE carries, on
+top of m, half a segment of each cable (the other half rests on the exit pulley). Node j obeys
+
+    m_n P_j'' = T_{j-1} u_{j-1} - T_j u_j - m_n g e_z,
+
+the EE m_EE x'' = sum_i T_N,i u_N,i - m_EE g e_z + f_ext, and winch i
+J q'' = zeta - r T_0 - f_v q', T_0 the tension at the exit point. The node masses follow l_u at
+the start of each internal step (the cable paid out between steps enters at rest).
+
+The axial modes of a chain are stiff (up to 2 sqrt(ES / (l m_n)), tens of krad/s for the
+paper's 1 mm cables at N = 8, and unbounded as mu -> 0): the state is advanced by the
+second-order backward differentiation formula (BDF2, variable step, one implicit Euler step to
+start), L-stable, so no substep is needed for stability at any N or mu. Each step is a Newton
+solve: the Jacobian is block-tridiagonal along each cable, bordered by the EE and the winches,
+and is solved cable by cable (block Thomas) and then for the six border unknowns.
+Everything runs on plain floats, standard library only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from . import plant
+from .geometry import GeometryError
+from .params import RobotParams, all_finite
+
+#: Allowed numbers of lumped masses per cable.
+MIN_NODES, MAX_NODES = 1, 64
+#: Newton: increments [m, rad] below which a step has converged, and iterations allowed.
+NEWTON_TOL = 1e-11
+NEWTON_MAX_ITER = 30
+
+
+@dataclass(frozen=True)
+class CableParams:
+    """Robot data plus the cables' mass.
+
+    Attributes
+    ----------
+    robot : RobotParams
+        The robot of :mod:`.plant` (EE, winches, cable rigidity ES and damping c_damp).
+    linear_density : float
+        Cable mass per unstretched length mu [kg/m].
+    nodes : int
+        Lumped masses N per cable.
+    """
+
+    robot: RobotParams
+    linear_density: float
+    nodes: int
+
+    def problems(self) -> list[str]:
+        """List every parameter that is out of range; empty when all are valid."""
+        out = self.robot.problems()
+        if not math.isfinite(self.linear_density) or self.linear_density <= 0.0:
+            out.append(f"linear density mu = {self.linear_density!r} kg/m is out of range: "
+                       "must be finite and > 0")
+        if not MIN_NODES <= self.nodes <= MAX_NODES:
+            out.append(f"nodes N = {self.nodes!r} is out of range: must be an integer in "
+                       f"[{MIN_NODES}, {MAX_NODES}]")
+        return out
+
+
+class CableState(NamedTuple):
+    """State of the cable plant.
+
+    Attributes
+    ----------
+    y : list of 12 floats
+        EE position, EE velocity, winch angles, winch speeds (the layout of :mod:`.plant`).
+    nodes : list of 3 lists of N 3-tuples
+        Node positions P_1 .. P_N of each cable [m].
+    node_v : list of 3 lists of N 3-tuples
+        Node velocities [m/s].
+    """
+
+    y: list
+    nodes: list
+    node_v: list
+
+
+class Locks(NamedTuple):
+    """Parts held still (a brake on the winches, a clamp on the EE): their equations are
+    replaced by 'does not move'."""
+
+    ee: bool = False
+    winches: bool = False
+
+
+class History(NamedTuple):
+    """What BDF2 needs of the step before: that state and that step's size [s]."""
+
+    state: CableState
+    h: float
+
+
+# --- 3x3 algebra on row-major 9-tuples ------------------------------------------------------
+def _inv3(a):
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    c0, c3, c6 = a4 * a8 - a5 * a7, a5 * a6 - a3 * a8, a3 * a7 - a4 * a6
+    d = 1.0 / (a0 * c0 + a1 * c3 + a2 * c6)
+    return (c0 * d, (a2 * a7 - a1 * a8) * d, (a1 * a5 - a2 * a4) * d,
+            c3 * d, (a0 * a8 - a2 * a6) * d, (a2 * a3 - a0 * a5) * d,
+            c6 * d, (a1 * a6 - a0 * a7) * d, (a0 * a4 - a1 * a3) * d)
+
+
+def _mm(a, b):
+    return tuple(a[3 * r] * b[c] + a[3 * r + 1] * b[3 + c] + a[3 * r + 2] * b[6 + c]
+                 for r in range(3) for c in range(3))
+
+
+def _mv(a, v):
+    return (a[0] * v[0] + a[1] * v[1] + a[2] * v[2], a[3] * v[0] + a[4] * v[1] + a[5] * v[2],
+            a[6] * v[0] + a[7] * v[1] + a[8] * v[2])
+
+
+def _sub(a, b):
+    return tuple(x - y for x, y in zip(a, b))
+
+
+def _add(a, b):
+    return tuple(x + y for x, y in zip(a, b))
+
+
+def _solve_dense(a, b):
+    """Solve a x = b (Gaussian elimination, partial pivoting) for a small dense system."""
+    n = len(b)
+    m = [list(row) + [b[i]] for i, row in enumerate(a)]
+    for k in range(n):
+        p = max(range(k, n), key=lambda i: abs(m[i][k]))
+        m[k], m[p] = m[p], m[k]
+        piv = m[k][k]
+        for i in range(k + 1, n):
+            f = m[i][k] / piv
+            if f:
+                row, rk = m[i], m[k]
+                for j in range(k, n + 1):
+                    row[j] -= f * rk[j]
+    x = [0.0] * n
+    for k in range(n - 1, -1, -1):
+        x[k] = (m[k][n] - sum(m[k][j] * x[j] for j in range(k + 1, n))) / m[k][k]
+    return x
+
+
+# --- one segment -----------------------------------------------------------------------------
+class Segment(NamedTuple):
+    """Tension and tangent of one taut or slack segment."""
+
+    tension: float  # T [N]
+    unit: tuple  # u, from the lower point towards the upper one
+    length: float  # L [m]
+    stiffness: float  # dT/dL [N/m], 0 if slack
+    taut: bool
+
+
+def segment(upper, lower, v_upper, v_lower, l, l_rate, es, c) -> Segment:
+    """The paper's law on one segment: T = max(0, ES (L - l) / L + c (dL/dt - dl/dt)).
+
+    dT/dL = ES l / L^2 for a taut segment (paper eqs. 5, 7, as in :func:`.plant.cable_tensions`).
+    """
+    d = (upper[0] - lower[0], upper[1] - lower[1], upper[2] - lower[2])
+    L = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    u = (d[0] / L, d[1] / L, d[2] / L)
+    t = es * (L - l) / L
+    if c:
+        rate = sum(u[k] * (v_upper[k] - v_lower[k]) for k in range(3))
+        t += c * (rate - l_rate)
+    if t <= 0.0:
+        return Segment(0.0, u, L, 0.0, False)
+    return Segment(t, u, L, es * l / (L * L), True)
+
+
+def _tangent_block(s: Segment, damping: float):
+    """-dF/dx of a segment on its lower point: k u u^T + (T / L)(I - u u^T), k incl. damping/g."""
+    if not s.taut:
+        return (0.0,) * 9
+    u, g = s.unit, s.tension / s.length
+    k = s.stiffness + damping - g
+    return tuple(k * u[r] * u[c] + (g if r == c else 0.0) for r in range(3) for c in range(3))
+
+
+# --- the implicit step ------------------------------------------------------------------------
+@dataclass
+class _Stage:
+    """One implicit solve: x = xhat + g v, v = vhat + g a (BDF), or a static solve (g = inf)."""
+
+    cp: CableParams
+    u: tuple  # zeta (3), f_ext (3)
+    locks: Locks
+    c1: float  # 1 / g  (0 for a static solve)
+    c2: float  # 1 / g^2
+    x_hat: CableState  # predicted positions and velocities (xhat, vhat)
+    node_mass: tuple  # m_n per cable
+    ee_mass: float
+
+    def velocity(self, x, x_hat):
+        return tuple(self.c1 * (a - b) for a, b in zip(x, x_hat))
+
+    def inertia(self, mass, x, x_hat, v_hat):
+        """m a with a = c2 (x - xhat) - c1 vhat."""
+        return tuple(mass * (self.c2 * (a - b) - self.c1 * w) for a, b, w in zip(x, x_hat, v_hat))
+
+
+def _cable_segments(st: _Stage, i: int, x, v, q, qd, nodes, node_v):
+    """Segments 0..N of cable i at positions (x, nodes) and velocities."""
+    p, n = st.cp.robot, st.cp.nodes
+    l = (p.l0[i] + p.r[i] * (p.q0[i] - q[i])) / (n + 1)
+    l_rate = -p.r[i] * qd[i] / (n + 1)
+    c = p.damping * (n + 1)
+    pts = [p.b[i], *nodes[i], x]
+    vel = [(0.0, 0.0, 0.0), *node_v[i], v]
+    return [segment(pts[s], pts[s + 1], vel[s], vel[s + 1], l, l_rate, p.es, c)
+            for s in range(n + 1)]
+
+
+def _evaluate(st: _Stage, z: CableState):
+    """Velocities, segments and residuals at iterate z (positions, q)."""
+    p, n = st.cp.robot, st.cp.nodes
+    h = st.x_hat
+    x, q = z.y[0:3], z.y[6:9]
+    v, qd = st.velocity(x, h.y[0:3]), st.velocity(q, h.y[6:9])
+    node_v = [[st.velocity(pj, hj) for pj, hj in zip(z.nodes[i], h.nodes[i])] for i in range(3)]
+    segs = [_cable_segments(st, i, x, v, q, qd, z.nodes, node_v) for i in range(3)]
+    g = p.gravity
+    r_nodes = []
+    for i in range(3):
+        m, sg = st.node_mass[i], segs[i]
+        res = []
+        for j in range(n):
+            acc = st.inertia(m, z.nodes[i][j], h.nodes[i][j], h.node_v[i][j])
+            up, down = sg[j].unit, sg[j + 1].unit
+            ta, tb = sg[j].tension, sg[j + 1].tension
+            res.append(tuple(acc[k] - ta * up[k] + tb * down[k] + (m * g if k == 2 else 0.0)
+                             for k in range(3)))
+        r_nodes.append(res)
+    acc = st.inertia(st.ee_mass, x, h.y[0:3], h.y[3:6])
+    f = [st.u[3 + k] + sum(segs[i][n].tension * segs[i][n].unit[k] for i in range(3))
+         for k in range(3)]
+    f[2] -= st.ee_mass * g
+    r_ee = tuple(acc[k] - f[k] for k in range(3))
+    r_q = tuple(p.inertia[i] * (st.c2 * (q[i] - h.y[6 + i]) - st.c1 * h.y[9 + i])
+                + p.friction[i] * qd[i] - st.u[i] + p.r[i] * segs[i][0].tension
+                for i in range(3))
+    return segs, r_nodes, r_ee, r_q, (v, qd, node_v)
+
+
+class _CableFactor(NamedTuple):
+    """Block-Thomas factors of one cable's node block A, and A^-1 of its border columns."""
+
+    g_inv: list  # G_j^-1
+    s: list  # tangent blocks S_0 .. S_N
+    y_border: list  # per node, the 4 columns A^-1 [B_EE (3), b_q]
+    gq_end: float  # dT_N/dq
+    w: tuple  # dR_q/dP_1
+    dqq: float  # dR_q/dq
+
+
+def _thomas_forward(g_inv, s, cols_by_node):
+    """Forward sweep r'_j = r_j + S_{j-1} G_{j-1}^-1 r'_{j-1} on lists of columns."""
+    out = [cols_by_node[0]]
+    for j in range(1, len(cols_by_node)):
+        m = _mm(s[j], g_inv[j - 1])
+        out.append([_add(c, _mv(m, p)) for c, p in zip(cols_by_node[j], out[-1])])
+    return out
+
+
+def _thomas_back(g_inv, s, fwd):
+    """Back substitution y_j = G_j^-1 (r'_j + S_j y_{j+1})."""
+    n = len(fwd)
+    y = [None] * n
+    y[n - 1] = [_mv(g_inv[n - 1], c) for c in fwd[n - 1]]
+    for j in range(n - 2, -1, -1):
+        y[j] = [_mv(g_inv[j], _add(c, _mv(s[j + 1], yc))) for c, yc in zip(fwd[j], y[j + 1])]
+    return y
+
+
+def _factor_cable(st: _Stage, i: int, segs) -> _CableFactor:
+    p, n = st.cp.robot, st.cp.nodes
+    c_seg = p.damping * (n + 1) * st.c1
+    s = [_tangent_block(sg, c_seg) for sg in segs]
+    mass = st.node_mass[i] * st.c2
+    g_inv = []
+    for j in range(n):
+        d = tuple(a + b + (mass if k in (0, 4, 8) else 0.0)
+                  for k, (a, b) in enumerate(zip(s[j], s[j + 1])))
+        if j:
+            d = _sub(d, _mm(_mm(s[j], g_inv[-1]), s[j]))
+        g_inv.append(_inv3(d))
+    free_q = not st.locks.winches
+    gq = [((p.es / sg.length + c_seg) * p.r[i] / (n + 1) if sg.taut and free_q else 0.0)
+          for sg in segs]
+    zero = (0.0, 0.0, 0.0)
+    cols = []
+    for j in range(n):
+        b_q = tuple(-gq[j] * segs[j].unit[k] + gq[j + 1] * segs[j + 1].unit[k] for k in range(3))
+        b_ee = [tuple(-s[n][3 * k + c] for k in range(3)) for c in range(3)] if j == n - 1 \
+            else [zero, zero, zero]
+        cols.append([*b_ee, b_q])
+    y_border = _thomas_back(g_inv, s, _thomas_forward(g_inv, s, cols))
+    k0 = segs[0].stiffness + c_seg if segs[0].taut and free_q else 0.0
+    w = tuple(-p.r[i] * k0 * segs[0].unit[k] for k in range(3))
+    dqq = (p.inertia[i] * st.c2 + p.friction[i] * st.c1 + p.r[i] * gq[0]) if free_q else 1.0
+    return _CableFactor(g_inv, s, y_border, gq[n], w, dqq)
+
+
+def _border_matrix(st: _Stage, segs, factors):
+    """The 6x6 system in (dx, dq) after the nodes are eliminated."""
+    n = st.cp.nodes
+    a = [[0.0] * 6 for _ in range(6)]
+    if st.locks.ee:
+        for k in range(3):
+            a[k][k] = 1.0
+    else:
+        for k in range(3):
+            a[k][k] = st.ee_mass * st.c2
+        for i, f in enumerate(factors):
+            s_n, y_n = f.s[n], f.y_border[n - 1]
+            for c in range(3):
+                col = _add(s_n[c::3], _mv(s_n, y_n[c]))
+                for k in range(3):
+                    a[k][c] += col[k]
+            col_q = _mv(s_n, y_n[3])
+            for k in range(3):
+                a[k][3 + i] += col_q[k] - f.gq_end * segs[i][n].unit[k]
+    for i, f in enumerate(factors):
+        y_1 = f.y_border[0]
+        for c in range(3):
+            a[3 + i][c] = -sum(f.w[k] * y_1[c][k] for k in range(3))
+        a[3 + i][3 + i] = f.dqq - sum(f.w[k] * y_1[3][k] for k in range(3))
+    return a
+
+
+def _newton_update(st, segs, factors, border, r_nodes, r_ee, r_q):
+    """Increments (dx, dq, node increments) of one Newton iteration."""
+    n = st.cp.nodes
+    y_r = []
+    for i, f in enumerate(factors):
+        cols = [[tuple(-v for v in r)] for r in r_nodes[i]]
+        y_r.append([c[0] for c in _thomas_back(f.g_inv, f.s, _thomas_forward(f.g_inv, f.s, cols))])
+    rhs = [0.0] * 6
+    for i, f in enumerate(factors):
+        if not st.locks.ee:
+            rhs[0:3] = _add(rhs[0:3], _mv(f.s[n], y_r[i][n - 1]))
+        rhs[3 + i] = (0.0 if st.locks.winches else -r_q[i]) - sum(
+            f.w[k] * y_r[i][0][k] for k in range(3))
+    if not st.locks.ee:
+        rhs[0:3] = _sub(rhs[0:3], r_ee)
+    z = _solve_dense(border, rhs)
+    dx, dq = z[0:3], z[3:6]
+    d_nodes = []
+    for i, f in enumerate(factors):
+        d_nodes.append([tuple(y_r[i][j][k] - sum(f.y_border[j][c][k] * dx[c] for c in range(3))
+                              - f.y_border[j][3][k] * dq[i] for k in range(3))
+                        for j in range(n)])
+    return dx, dq, d_nodes
+
+
+def _apply(z: CableState, dx, dq, d_nodes) -> CableState:
+    y = list(z.y)
+    y[0:3] = [a + b for a, b in zip(y[0:3], dx)]
+    y[6:9] = [a + b for a, b in zip(y[6:9], dq)]
+    nodes = [[_add(p, d) for p, d in zip(z.nodes[i], d_nodes[i])] for i in range(3)]
+    return CableState(y, nodes, z.node_v)
+
+
+def _solve(st: _Stage, z: CableState) -> CableState:
+    """Newton (Jacobian refreshed every few iterations) on the stage equations from z."""
+    for it in range(NEWTON_MAX_ITER):
+        segs, r_nodes, r_ee, r_q, _ = _evaluate(st, z)
+        if it % 4 == 0:
+            factors = [_factor_cable(st, i, segs[i]) for i in range(3)]
+            border = _border_matrix(st, segs, factors)
+        try:
+            dx, dq, d_nodes = _newton_update(st, segs, factors, border, r_nodes, r_ee, r_q)
+        except ZeroDivisionError:
+            raise GeometryError("the cable plant's Newton matrix is singular (a cable and its "
+                                "nodes are slack with no mass to hold them)") from None
+        z = _apply(z, dx, dq, d_nodes)
+        worst = max(max(map(abs, dx)), max(map(abs, dq)),
+                    max((abs(c) for cable in d_nodes for d in cable for c in d), default=0.0))
+        if not math.isfinite(worst):
+            break
+        if worst < NEWTON_TOL:
+            return z
+    raise GeometryError(f"the cable plant's Newton iteration did not converge in "
+                        f"{NEWTON_MAX_ITER} iterations (last increment {worst:.3e})")
+
+
+# --- public API -------------------------------------------------------------------------------
+def masses(q, cp: CableParams) -> tuple[tuple[float, float, float], float]:
+    """Node mass m_n = mu l_u / (N + 1) of each cable [kg], and the EE's mass with half a
+    segment of each cable [kg]."""
+    l_u = plant.unstretched_length(q, cp.robot)
+    node = tuple(cp.linear_density * l / (cp.nodes + 1) for l in l_u)
+    return node, cp.robot.mass + 0.5 * sum(node)
+
+
+def rest_state(q, cp: CableParams, f_ext=None) -> CableState:
+    """State at rest for winch angles q: EE and every node in static equilibrium under gravity
+    and f_ext, all speeds zero (Newton from the massless chain's straight equilibrium)."""
+    p, n = cp.robot, cp.nodes
+    q = [float(v) for v in q]
+    f_ext = (0.0, 0.0, 0.0) if f_ext is None else tuple(float(f) for f in f_ext)
+    x = plant.static_equilibrium(plant.unstretched_length(q, p), p, f_ext)
+    nodes = [[tuple(p.b[i][k] + (x[k] - p.b[i][k]) * (j + 1) / (n + 1) for k in range(3))
+              for j in range(n)] for i in range(3)]
+    still = [[(0.0, 0.0, 0.0)] * n for _ in range(3)]
+    z = CableState([*x, 0.0, 0.0, 0.0, *q, 0.0, 0.0, 0.0], nodes, still)
+    node_mass, ee_mass = masses(q, cp)
+    st = _Stage(cp, (0.0, 0.0, 0.0, *f_ext), Locks(winches=True), 0.0, 0.0, z, node_mass, ee_mass)
+    return _solve(st, z)
+
+
+def bdf_step(state: CableState, history: History | None, h: float, u, cp: CableParams,
+             locks: Locks = Locks()) -> CableState:
+    """Advance by h with the torques and force u = (zeta, f_ext) held: BDF2 on the step before
+    (``history``), implicit Euler without one.
+
+    With omega = h / h_prev, BDF2 reads y_{n+1} - a1 y_n + a2 y_{n-1} = beta h f(y_{n+1}),
+    a1 = (1 + omega)^2 / (1 + 2 omega), a2 = omega^2 / (1 + 2 omega),
+    beta = (1 + omega) / (1 + 2 omega), applied to positions and to velocities.
+
+    Raises
+    ------
+    GeometryError
+        If the Newton iteration fails.
+    """
+    if history is None:
+        a1, a2, beta, prev = 1.0, 0.0, 1.0, state
+    else:
+        omega = h / history.h
+        a1, a2 = (1 + omega) ** 2 / (1 + 2 * omega), omega ** 2 / (1 + 2 * omega)
+        beta, prev = (1 + omega) / (1 + 2 * omega), history.state
+
+    def blend(a, b):
+        return tuple(a1 * s - a2 * t for s, t in zip(a, b))
+
+    x_hat = CableState(list(blend(state.y, prev.y)),
+                       [[blend(a, b) for a, b in zip(state.nodes[i], prev.nodes[i])] for i in range(3)],
+                       [[blend(a, b) for a, b in zip(state.node_v[i], prev.node_v[i])] for i in range(3)])
+    g = beta * h
+    node_mass, ee_mass = masses(state.y[6:9], cp)
+    st = _Stage(cp, tuple(u), locks, 1.0 / g, 1.0 / (g * g), x_hat, node_mass, ee_mass)
+    guess = _predict(state, h, locks)
+    z = _solve(st, guess)
+    h_ = st.x_hat
+    y = list(z.y)
+    y[3:6], y[9:12] = st.velocity(y[0:3], h_.y[0:3]), st.velocity(y[6:9], h_.y[6:9])
+    node_v = [[st.velocity(p, ph) for p, ph in zip(z.nodes[i], h_.nodes[i])] for i in range(3)]
+    return CableState(y, z.nodes, node_v)
+
+
+def _predict(state: CableState, h: float, locks: Locks) -> CableState:
+    """Explicit Euler guess for the positions (x + h v), velocities kept."""
+    y = list(state.y)
+    if not locks.ee:
+        y[0:3] = [y[k] + h * y[3 + k] for k in range(3)]
+    if not locks.winches:
+        y[6:9] = [y[6 + k] + h * y[9 + k] for k in range(3)]
+    nodes = [[tuple(p[k] + h * w[k] for k in range(3)) for p, w in zip(state.nodes[i], state.node_v[i])]
+             for i in range(3)]
+    return CableState(y, nodes, state.node_v)
+
+
+def tensions(state: CableState, cp: CableParams) -> list[list[float]]:
+    """Tension [N] of every segment of each cable, from the exit point (segment 0) down."""
+    y = state.y
+    st = _Stage(cp, (0.0,) * 6, Locks(), 0.0, 0.0, state, (0.0,) * 3, 0.0)
+    return [[s.tension for s in _cable_segments(st, i, y[0:3], y[3:6], y[6:9], y[9:12],
+                                                state.nodes, state.node_v)]
+            for i in range(3)]
+
+
+def mechanical_energy(state: CableState, cp: CableParams) -> float:
+    """Kinetic + gravity + strain energy [J] (at fixed winches the paper's law has the strain
+    potential ES (dl - l ln(L / l)) per segment; see :func:`.plant.strain_energy`)."""
+    p = cp.robot
+    y = state.y
+    node_mass, ee_mass = masses(y[6:9], cp)
+    ke = 0.5 * ee_mass * sum(c * c for c in y[3:6])
+    ke += 0.5 * sum(J * w * w for J, w in zip(p.inertia, y[9:12]))
+    pe = ee_mass * p.gravity * y[2]
+    for i in range(3):
+        ke += 0.5 * node_mass[i] * sum(c * c for w in state.node_v[i] for c in w)
+        pe += node_mass[i] * p.gravity * sum(pt[2] for pt in state.nodes[i])
+    l_u = plant.unstretched_length(y[6:9], p)
+    for i in range(3):
+        pts = [p.b[i], *state.nodes[i], y[0:3]]
+        l = l_u[i] / (cp.nodes + 1)
+        pe += sum(plant.segment_strain_energy(p.es, math.dist(pts[s], pts[s + 1]), l)
+                  for s in range(cp.nodes + 1))
+    return ke + pe
+
+
+def check_state(state: CableState, cp: CableParams) -> None:
+    """Raise GeometryError if the state is not finite or the EE left the region below the
+    exit points."""
+    plant.check_state(state.y, cp.robot)
+    if not all(all_finite(c for pt in cable for c in pt) for cable in state.nodes + state.node_v):
+        raise GeometryError("a cable node's position or velocity is not finite")
+
+
+def flatten(state: CableState) -> list[float]:
+    """The state as one list of floats (y, then nodes, then node velocities)."""
+    return [*state.y, *(c for part in (state.nodes, state.node_v)
+                        for cable in part for pt in cable for c in pt)]
+
+
+def unflatten(values, nodes: int) -> CableState:
+    """Inverse of :func:`flatten` for N nodes per cable."""
+    values = [float(v) for v in values]
+    y, rest = values[:plant.N_STATES], values[plant.N_STATES:]
+
+    def cables(flat):
+        pts = [tuple(flat[3 * k:3 * k + 3]) for k in range(3 * nodes)]
+        return [pts[i * nodes:(i + 1) * nodes] for i in range(3)]
+
+    return CableState(y, cables(rest[:9 * nodes]), cables(rest[9 * nodes:]))
