@@ -12,6 +12,9 @@ def _ports(names, causalities, unit, type_="Real"):
     return [Port(f"{n}[{i}]", causalities, unit, type_) for n in names for i in (1, 2, 3)]
 
 
+#: Our FMUs that can fill the plant role, by name (file ``<name>.fmu``); the first is the default.
+PLANT_FMUS = ("CdprPlant", "CdprCablePlant")
+
 #: What each role of the CDPR system must provide.
 ROLES = {
     "reference": (

@@ -25,14 +25,15 @@ DEFAULT_FMU_FILES = {"reference": "CdprReference.fmu", "pid": "CdprPid.fmu", "pl
 
 
 def resolve_fmus(scenario: Scenario, fmu_dir) -> dict:
-    """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir`` (None: the
-    scenario must name every role's FMU)."""
+    """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir`` (the plant: the one
+    its [plant] fmu names; ``fmu_dir`` None: the scenario must name every role's FMU)."""
     out = {}
+    files = {**DEFAULT_FMU_FILES, "plant": f"{scenario.plant_fmu}.fmu"}
     for role in DEFAULT_ORDER:
         given = scenario.fmus.get(role)
         if given is None and fmu_dir is None:
             raise CosimError(f"{scenario.source}: no FMU given for '{role}'")
-        path = Path(given if given is not None else Path(fmu_dir) / DEFAULT_FMU_FILES[role])
+        path = Path(given if given is not None else Path(fmu_dir) / files[role])
         if not path.is_file():
             hint = " (run 'cdpr-cosim build' first)" if given is None else ""
             raise CosimError(f"{scenario.source}: FMU for '{role}' not found at '{path}'{hint}")

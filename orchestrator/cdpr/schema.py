@@ -13,6 +13,9 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     [fmus]                              # replace an FMU of a role; relative to this file
     plant = "my_plant.fmu"
 
+    [plant]                             # or pick one of our plant FMUs by name (not both):
+    fmu = "CdprCablePlant"              # CdprPlant (default) | CdprCablePlant (cables with mass)
+
     [controller]
     reference_model = "rigid"           # a name of the reference FMU's Enumeration: rigid |
                                         # elasto_static | elasto_dynamic | elasto_dynamic_open_loop
@@ -48,6 +51,12 @@ Study files (unknown tables and keys are errors, as in scenario files)::
     [simulation]                          # optional: overrides these keys of every scenario's
     stop_time = 2.0                       # [simulation] table (same keys and rules)
 
+    [plant]                               # optional: every scenario on this plant FMU, as a
+    fmu = "CdprCablePlant"                # scenario's [plant] table says (same key and rule)
+
+    [robot]                               # optional: set on top of every scenario's [robot]
+    rho_cable = 7850.0                    # (same rules as there)
+
     [[vary]]                              # one table per varied quantity
     parameter = "plant.m"                 # "instance.FMI name" (plant, reference, pid) or
                                           # "controller.kp" (kp, ki, kd; grids: any key);
@@ -78,7 +87,7 @@ from components.physics.params import PAPER_GAINS
 from ..core.algorithms import ALGORITHMS, Jacobi
 from ..core.errors import CosimError
 from ..core.execution import Execution, step_count
-from .roles import DEFAULT_ORDER
+from .roles import DEFAULT_ORDER, PLANT_FMUS
 
 ROLE_NAMES = DEFAULT_ORDER
 #: The paper's gains (Kp, Ki, Kd) of each of its reference models, by the name the reference
@@ -401,6 +410,8 @@ class Scenario:
         Free text.
     fmus : dict
         Role -> FMU path chosen by the scenario (roles left out use the defaults).
+    plant_fmu : str
+        Which of our plant FMUs fills the plant role when ``fmus`` names none.
     controller : Controller
         Reference model and gains.
     simulation : Simulation
@@ -416,6 +427,7 @@ class Scenario:
     name: str
     description: str = ""
     fmus: dict = field(default_factory=dict)
+    plant_fmu: str = PLANT_FMUS[0]
     controller: Controller = field(default_factory=Controller)
     simulation: Simulation = field(default_factory=Simulation)
     robot: dict = field(default_factory=dict)
@@ -424,7 +436,9 @@ class Scenario:
 
 
 #: The tables of a scenario file.
-SCENARIO_TABLES = ("scenario", "fmus", "controller", "simulation", "robot", "parameters")
+SCENARIO_TABLES = ("scenario", "fmus", "plant", "controller", "simulation", "robot", "parameters")
+#: The keys of a [plant] table (scenario or study) and their checks.
+PLANT_CHECKS = {"fmu": one_of(*PLANT_FMUS)}
 
 
 def _fmu_paths(table: Table, base_dir: Path | None) -> dict:
@@ -464,11 +478,17 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     controller = Controller.from_table(top.sub("controller", Controller.CHECKS))
     simulation = Simulation.from_table(top.sub("simulation", Simulation.CHECKS))
     fmus = _fmu_paths(top.sub("fmus", ROLE_NAMES), base_dir)
+    plant = top.sub("plant", PLANT_CHECKS)
+    plant_fmu = plant.read("fmu", PLANT_CHECKS["fmu"])
+    if plant_fmu is not None and "plant" in fmus:
+        plant.fail("fmu", f"'{plant_fmu}' and [fmus] plant = '{fmus['plant']}' both choose the "
+                   "plant FMU; keep one")
     robot = top.sub("robot")
     robot_values = {k: robot.read(k, scalar) for k in robot.data}
     parameters = _parameter_tables(top.sub("parameters"))
     problems.raise_if_any()
-    return Scenario(name=meta.name, description=meta.description, fmus=fmus, controller=controller,
+    return Scenario(name=meta.name, description=meta.description, fmus=fmus,
+                    plant_fmu=plant_fmu or PLANT_FMUS[0], controller=controller,
                     simulation=simulation, robot=robot_values, parameters=parameters,
                     source=source)
 
@@ -691,6 +711,8 @@ class Study:
         Seed of the random draws.
     simulation : dict
         Keys that override every scenario's [simulation] table.
+    plant, robot : dict
+        Keys that override every scenario's [plant] and [robot] tables.
     vary : tuple of Vary
         The varied quantities, ``[*]`` expanded.
     source : str
@@ -703,6 +725,8 @@ class Study:
     seed: int = 0
     description: str = ""
     simulation: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+    robot: dict = field(default_factory=dict)
     vary: tuple = ()
     source: str = "<memory>"
 
@@ -725,6 +749,7 @@ class Study:
     def definition(self) -> dict:
         """What defines the study's samples, except their number (for the fingerprint)."""
         return {"name": self.name, "seed": self.seed, "simulation": self.simulation,
+                "plant": self.plant, "robot": self.robot,
                 "vary": [[v.target, v.name, v.draw, v.relative, v.spread, list(v.values)]
                          for v in self.vary]}
 
@@ -739,7 +764,7 @@ class Study:
 
 
 #: The tables of a study file.
-STUDY_TABLES = ("study", "simulation", "vary")
+STUDY_TABLES = ("study", "simulation", "plant", "robot", "vary")
 
 
 def _vary_entries(problems: Problems, entries) -> tuple:
@@ -775,13 +800,19 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
     sim = top.sub("simulation", Simulation.CHECKS)
     overrides = {k: sim.data[k] for k, check in Simulation.CHECKS.items()
                  if k in sim and sim.read(k, check) is not None}
+    plant = top.sub("plant", PLANT_CHECKS)
+    plant_overrides = {k: plant.data[k] for k, check in PLANT_CHECKS.items()
+                       if k in plant and plant.read(k, check) is not None}
+    robot = top.sub("robot")
+    robot_overrides = {k: robot.data[k] for k in robot.data if robot.read(k, scalar) is not None}
     vary = _vary_entries(problems, data.get("vary", []))
     if not any(v.random for v in vary) and meta.samples > 1:
         problems.add("[study] samples", f"{meta.samples}: the study draws nothing at random "
                      "(grids only), so leave 'samples' out: every grid point is run once")
     problems.raise_if_any()
     return Study(name=meta.name, description=meta.description, scenarios=meta.scenarios,
-                 samples=meta.samples, seed=meta.seed, simulation=overrides, vary=vary,
+                 samples=meta.samples, seed=meta.seed, simulation=overrides,
+                 plant=plant_overrides, robot=robot_overrides, vary=vary,
                  source=source)
 
 

@@ -104,10 +104,14 @@ def _base(study: Study, path: str, fmu_dir) -> _Base:
         raise StudyError(f"{src}: [study] scenarios: {exc}") from None
     if study.simulation:
         data["simulation"] = {**data.get("simulation", {}), **study.simulation}
+    if study.plant:
+        data["plant"] = {**data.get("plant", {}), **study.plant}
+    if study.robot:
+        data["robot"] = {**data.get("robot", {}), **study.robot}
     try:
         base = parse_scenario(data, source=path, base_dir=Path(path).parent)
     except ScenarioError as exc:
-        raise StudyError(*(f"{src}: [study] scenarios / [simulation]: {p}" for p in exc.problems)) from None
+        raise StudyError(*(f"{src}: [study] scenarios / [simulation] / [plant] / [robot]: {p}" for p in exc.problems)) from None
     fmus = resolve_fmus(base, fmu_dir)
     return _Base(path, data, base, fmus, variables_of(fmus),
                  {role: file_digest(p) for role, p in fmus.items()})
