@@ -40,9 +40,9 @@ class CdprCablePlant(CdprPlant):
                    "chain of N lumped masses on elastic unilateral segments under gravity, "
                    "winch dynamics (cable law of Baklouti et al., ROMANSY 2018, eq. 7)")
     tau_description = "tension of cable {i} at its exit point (its top segment), the winch's load"
-    h_max_description = ("largest internal BDF2 step; each communication step is split into "
-                         "equal substeps no longer than this (BDF2 is L-stable: h_max sets the "
-                         "accuracy, not the stability)")
+    h_max_description = ("largest internal SDIRK2 step; each communication step is split into "
+                         "equal substeps no longer than this (SDIRK2 is L-stable: h_max sets "
+                         "the accuracy, not the stability)")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -57,7 +57,6 @@ class CdprCablePlant(CdprPlant):
                                  DEFAULT_NODES, cable_plant.MIN_NODES, cable_plant.MAX_NODES)
         t.depends_initially(["mu_cable"], ["rho_cable", "d_cable"])
         t.depends_initially(["x", "tau"], ["rho_cable", "n_nodes"])
-        self._history: cable_plant.History | None = None
         self._state: cable_plant.CableState | None = None
 
     def _build_cable_params(self) -> cable_plant.CableParams:
@@ -73,38 +72,30 @@ class CdprCablePlant(CdprPlant):
     def _initialize(self):
         self._params = self._build_cable_params()
         self._state = cable_plant.rest_state(self.q_init, self._params, self.f_ext)
-        self._history = None
         self._publish()
 
     def _step(self, current_time, step_size):
-        state, history = self._state, self._history
+        state = self._state
         u = (*self.zeta, *self.f_ext)
         try:
             n = plant.substeps(step_size, self.h_max[0])
-            h = step_size / n
             for _ in range(n):
-                state, history = cable_plant.bdf_step(state, history, h, u, self._params), \
-                    cable_plant.History(state, h)
+                state = cable_plant.step(state, step_size / n, u, self._params)
             cable_plant.check_state(state, self._params)
         except (GeometryError, ValueError) as exc:
             raise StepRefused(str(exc)) from None
-        self._state, self._history = state, history
+        self._state = state
         self._publish(current_time + step_size)
 
     def _internal(self):
-        history = self._history
         state = None if self._state is None else cable_plant.flatten(self._state)
-        return {"state": state, "slack": self._slack,
-                "history": None if history is None else cable_plant.flatten(history.state),
-                "h_prev": None if history is None else history.h}
+        return {"state": state, "slack": self._slack}
 
     def _restore(self, internal):
         nodes = int(self.n_nodes[0])
         self._state = (None if internal["state"] is None
                        else cable_plant.unflatten(internal["state"], nodes))
         self._slack = list(internal["slack"])
-        self._history = (None if internal["history"] is None else cable_plant.History(
-            cable_plant.unflatten(internal["history"], nodes), float(internal["h_prev"])))
         self._params = self._build_cable_params() if self.ready else None
 
     def _publish(self, time=None):

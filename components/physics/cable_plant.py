@@ -19,10 +19,9 @@ J q'' = zeta - r T_0 - f_v q', T_0 the tension at the exit point. The node masse
 the start of each internal step (the cable paid out between steps enters at rest).
 
 The axial modes of a chain are stiff (up to 2 sqrt(ES / (l m_n)), tens of krad/s for the
-paper's 1 mm cables at N = 8, and unbounded as mu -> 0): the state is advanced by the
-second-order backward differentiation formula (BDF2, variable step, one implicit Euler step to
-start), L-stable, so no substep is needed for stability at any N or mu. Each step is a Newton
-solve: the Jacobian is block-tridiagonal along each cable, bordered by the EE and the winches,
+paper's 1 mm cables at N = 8, and unbounded as mu -> 0): the state is advanced by a two-stage,
+second-order, L-stable singly diagonally implicit Runge-Kutta method (SDIRK2, :func:`step`),
+so no substep is needed for stability at any N or mu. Each stage is a Newton solve: the Jacobian is block-tridiagonal along each cable, bordered by the EE and the winches,
 and is solved cable by cable (block Thomas) and then for the six border unknowns.
 Everything runs on plain floats, standard library only.
 """
@@ -41,6 +40,9 @@ MIN_NODES, MAX_NODES = 1, 64
 #: Newton: increments [m, rad] below which a step has converged, and iterations allowed.
 NEWTON_TOL = 1e-11
 NEWTON_MAX_ITER = 30
+#: The static solve of the rest state: iterations allowed, and the pseudo-time step [s] of
+#: the mass damping that lets it start from slack chains.
+STATIC_MAX_ITER, STATIC_DAMPING_STEP = 500, 1e-2
 
 
 @dataclass(frozen=True)
@@ -97,13 +99,6 @@ class Locks(NamedTuple):
 
     ee: bool = False
     winches: bool = False
-
-
-class History(NamedTuple):
-    """What BDF2 needs of the step before: that state and that step's size [s]."""
-
-    state: CableState
-    h: float
 
 
 # --- 3x3 algebra on row-major 9-tuples ------------------------------------------------------
@@ -204,6 +199,9 @@ class _Stage:
     x_hat: CableState  # predicted positions and velocities (xhat, vhat)
     node_mass: tuple  # m_n per cable
     ee_mass: float
+    #: a static solve damped by the masses: x_hat follows the iterate, so the inertia only
+    #: adds m c2 to the Jacobian (holds slack chains that have no stiffness yet)
+    static: bool = False
 
     def velocity(self, x, x_hat):
         return tuple(self.c1 * (a - b) for a, b in zip(x, x_hat))
@@ -377,9 +375,11 @@ def _apply(z: CableState, dx, dq, d_nodes) -> CableState:
 
 def _solve(st: _Stage, z: CableState) -> CableState:
     """Newton (Jacobian refreshed every few iterations) on the stage equations from z."""
-    for it in range(NEWTON_MAX_ITER):
+    for it in range(STATIC_MAX_ITER if st.static else NEWTON_MAX_ITER):
+        if st.static:
+            st.x_hat = z
         segs, r_nodes, r_ee, r_q, _ = _evaluate(st, z)
-        if it % 4 == 0:
+        if st.static or it % 4 == 0:
             factors = [_factor_cable(st, i, segs[i]) for i in range(3)]
             border = _border_matrix(st, segs, factors)
         try:
@@ -395,7 +395,7 @@ def _solve(st: _Stage, z: CableState) -> CableState:
         if worst < NEWTON_TOL:
             return z
     raise GeometryError(f"the cable plant's Newton iteration did not converge in "
-                        f"{NEWTON_MAX_ITER} iterations (last increment {worst:.3e})")
+                        f"{it + 1} iterations (last increment {worst:.3e})")
 
 
 # --- public API -------------------------------------------------------------------------------
@@ -407,59 +407,95 @@ def masses(q, cp: CableParams) -> tuple[tuple[float, float, float], float]:
     return node, cp.robot.mass + 0.5 * sum(node)
 
 
-def rest_state(q, cp: CableParams, f_ext=None) -> CableState:
+def rest_state(q, cp: CableParams, f_ext=None, ee=None) -> CableState:
     """State at rest for winch angles q: EE and every node in static equilibrium under gravity
-    and f_ext, all speeds zero (Newton from the massless chain's straight equilibrium)."""
+    and f_ext, all speeds zero (Newton from the massless chain's straight equilibrium); with
+    ``ee`` (a position [m]) the EE is held there and only the nodes settle."""
     p, n = cp.robot, cp.nodes
     q = [float(v) for v in q]
     f_ext = (0.0, 0.0, 0.0) if f_ext is None else tuple(float(f) for f in f_ext)
-    x = plant.static_equilibrium(plant.unstretched_length(q, p), p, f_ext)
-    nodes = [[tuple(p.b[i][k] + (x[k] - p.b[i][k]) * (j + 1) / (n + 1) for k in range(3))
-              for j in range(n)] for i in range(3)]
+    x = (plant.static_equilibrium(plant.unstretched_length(q, p), p, f_ext) if ee is None
+         else tuple(float(c) for c in ee))
+    l_u = plant.unstretched_length(q, p)
+    nodes = [_hanging_guess(p.b[i], x, l_u[i], n) for i in range(3)]
     still = [[(0.0, 0.0, 0.0)] * n for _ in range(3)]
     z = CableState([*x, 0.0, 0.0, 0.0, *q, 0.0, 0.0, 0.0], nodes, still)
     node_mass, ee_mass = masses(q, cp)
-    st = _Stage(cp, (0.0, 0.0, 0.0, *f_ext), Locks(winches=True), 0.0, 0.0, z, node_mass, ee_mass)
+    c2 = STATIC_DAMPING_STEP ** -2
+    st = _Stage(cp, (0.0, 0.0, 0.0, *f_ext), Locks(ee=ee is not None, winches=True), 0.0, c2,
+                z, node_mass, ee_mass, static=True)
     return _solve(st, z)
 
 
-def bdf_step(state: CableState, history: History | None, h: float, u, cp: CableParams,
-             locks: Locks = Locks()) -> CableState:
-    """Advance by h with the torques and force u = (zeta, f_ext) held: BDF2 on the step before
-    (``history``), implicit Euler without one.
+def _hanging_guess(top, bottom, l_u, n):
+    """Nodes on the chord from ``top`` to ``bottom``, lowered on a parabola of sag d whose arc
+    length 8 d^2 / 3c + c exceeds l_u a little (taut segments for Newton to start from)."""
+    chord = math.dist(top, bottom)
+    extra = max(0.0, 1.0001 * l_u - chord)
+    sag = math.sqrt(3.0 * chord * extra / 8.0)
+    out = []
+    for j in range(n):
+        t = (j + 1) / (n + 1)
+        out.append(tuple(top[k] + (bottom[k] - top[k]) * t - (4.0 * sag * t * (1 - t) if k == 2 else 0.0)
+                         for k in range(3)))
+    return out
 
-    With omega = h / h_prev, BDF2 reads y_{n+1} - a1 y_n + a2 y_{n-1} = beta h f(y_{n+1}),
-    a1 = (1 + omega)^2 / (1 + 2 omega), a2 = omega^2 / (1 + 2 omega),
-    beta = (1 + omega) / (1 + 2 omega), applied to positions and to velocities.
+
+#: Alexander's gamma: SDIRK2 with it is L-stable and stiffly accurate.
+GAMMA = 1.0 - math.sqrt(0.5)
+
+
+def _positions_velocities(state: CableState):
+    """Positions (EE, winch angles, nodes) and velocities of a state, as two flat lists."""
+    y = state.y
+    pos = [*y[0:3], *y[6:9], *(c for cable in state.nodes for pt in cable for c in pt)]
+    vel = [*y[3:6], *y[9:12], *(c for cable in state.node_v for pt in cable for c in pt)]
+    return pos, vel
+
+
+def _state_of(pos, vel, nodes: int) -> CableState:
+    """Inverse of :func:`_positions_velocities`."""
+    def cables(flat):
+        pts = [tuple(flat[3 * k:3 * k + 3]) for k in range(3 * nodes)]
+        return [pts[i * nodes:(i + 1) * nodes] for i in range(3)]
+
+    return CableState([*pos[0:3], *vel[0:3], *pos[3:6], *vel[3:6]], cables(pos[6:]),
+                      cables(vel[6:]))
+
+
+def _stage(hat: CableState, g: float, u, cp: CableParams, locks: Locks, guess: CableState,
+           mass) -> CableState:
+    """Solve Y = hat + g f(Y) (positions x = xhat + g v, velocities v = vhat + g a)."""
+    st = _Stage(cp, tuple(u), locks, 1.0 / g, 1.0 / (g * g), hat, *mass)
+    z = _solve(st, guess)
+    pos, _ = _positions_velocities(z)
+    pos_hat, _ = _positions_velocities(hat)
+    return _state_of(pos, [(a - b) / g for a, b in zip(pos, pos_hat)], cp.nodes)
+
+
+def step(state: CableState, h: float, u, cp: CableParams, locks: Locks = Locks()) -> CableState:
+    """Advance by h with the torques and force u = (zeta, f_ext) held, by the two-stage SDIRK2
+    of Alexander (1977), gamma = 1 - 1/sqrt(2):
+
+        Y1 = y_n + gamma h f(Y1),   y_{n+1} = Y2 = y_n + (1 - gamma) h f(Y1) + gamma h f(Y2).
+
+    One-step, so a torque that changes at every communication point costs no order (a
+    multistep method such as BDF2 would see a kink at each and fall to first order).
 
     Raises
     ------
     GeometryError
         If the Newton iteration fails.
     """
-    if history is None:
-        a1, a2, beta, prev = 1.0, 0.0, 1.0, state
-    else:
-        omega = h / history.h
-        a1, a2 = (1 + omega) ** 2 / (1 + 2 * omega), omega ** 2 / (1 + 2 * omega)
-        beta, prev = (1 + omega) / (1 + 2 * omega), history.state
-
-    def blend(a, b):
-        return tuple(a1 * s - a2 * t for s, t in zip(a, b))
-
-    x_hat = CableState(list(blend(state.y, prev.y)),
-                       [[blend(a, b) for a, b in zip(state.nodes[i], prev.nodes[i])] for i in range(3)],
-                       [[blend(a, b) for a, b in zip(state.node_v[i], prev.node_v[i])] for i in range(3)])
-    g = beta * h
-    node_mass, ee_mass = masses(state.y[6:9], cp)
-    st = _Stage(cp, tuple(u), locks, 1.0 / g, 1.0 / (g * g), x_hat, node_mass, ee_mass)
-    guess = _predict(state, h, locks)
-    z = _solve(st, guess)
-    h_ = st.x_hat
-    y = list(z.y)
-    y[3:6], y[9:12] = st.velocity(y[0:3], h_.y[0:3]), st.velocity(y[6:9], h_.y[6:9])
-    node_v = [[st.velocity(p, ph) for p, ph in zip(z.nodes[i], h_.nodes[i])] for i in range(3)]
-    return CableState(y, z.nodes, node_v)
+    mass = masses(state.y[6:9], cp)
+    g = GAMMA * h
+    y1 = _stage(state, g, u, cp, locks, _predict(state, g, locks), mass)
+    pos, vel = _positions_velocities(state)
+    _, vel1 = _positions_velocities(y1)
+    c = (1.0 - GAMMA) * h
+    hat = _state_of([p + c * v for p, v in zip(pos, vel1)],
+                    [v + c * (v1 - v) / g for v, v1 in zip(vel, vel1)], cp.nodes)
+    return _stage(hat, g, u, cp, locks, _predict(state, h, locks), mass)
 
 
 def _predict(state: CableState, h: float, locks: Locks) -> CableState:
@@ -513,18 +549,13 @@ def check_state(state: CableState, cp: CableParams) -> None:
 
 
 def flatten(state: CableState) -> list[float]:
-    """The state as one list of floats (y, then nodes, then node velocities)."""
-    return [*state.y, *(c for part in (state.nodes, state.node_v)
-                        for cable in part for pt in cable for c in pt)]
+    """The state as one list of floats (positions, then velocities)."""
+    pos, vel = _positions_velocities(state)
+    return pos + vel
 
 
 def unflatten(values, nodes: int) -> CableState:
     """Inverse of :func:`flatten` for N nodes per cable."""
     values = [float(v) for v in values]
-    y, rest = values[:plant.N_STATES], values[plant.N_STATES:]
-
-    def cables(flat):
-        pts = [tuple(flat[3 * k:3 * k + 3]) for k in range(3 * nodes)]
-        return [pts[i * nodes:(i + 1) * nodes] for i in range(3)]
-
-    return CableState(y, cables(rest[:9 * nodes]), cables(rest[9 * nodes:]))
+    half = len(values) // 2
+    return _state_of(values[:half], values[half:], nodes)

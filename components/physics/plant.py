@@ -184,7 +184,8 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     f_ext : sequence of 3 floats, optional
         External force on the EE [N]; zero by default.
     tol : float
-        Tolerance on the force residual [N].
+        Tolerance on the force residual [N]; raised to 1.5e-15 ES, the rounding floor of the
+        tensions, for stiff cables (thick or steel ones).
     max_iter : int
         Newton iterations before giving up.
 
@@ -200,6 +201,7 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     """
     f_ext = (0.0, 0.0, 0.0) if f_ext is None else tuple(float(f) for f in f_ext)
     l_u = tuple(float(v) for v in l_u)
+    tol = max(tol, 1.5e-15 * p.es)
     x = trilaterate(p.b, l_u)
     # Start a hair below the unstretched point so that every cable is taut.
     x = (x[0], x[1], x[2] - 1e-6)
