@@ -28,12 +28,12 @@ def robot(helix):
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
-    """The three FMUs, built by the project's own build command into a fresh folder."""
+    """Our FMUs, built by the project's own build command into a fresh folder."""
     out = tmp_path_factory.mktemp("fmus")
     proc = subprocess.run([sys.executable, "-m", "components.build", "--out", str(out)],
                           capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
-    for name in ("CdprReference", "CdprPid", "CdprPlant"):
+    for name in ("CdprReference", "CdprPid", "CdprPlant", "CdprCablePlant"):
         assert (out / f"{name}.fmu").is_file()
     return out
 

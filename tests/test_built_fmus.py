@@ -24,7 +24,8 @@ from components.physics import plant as plant_physics
 from components.physics import reference as reference_physics
 from orchestrator.compliance import check_fmu
 
-NAMES = ("CdprReference", "CdprPid", "CdprPlant")
+NAMES = ("CdprReference", "CdprPid", "CdprPlant", "CdprCablePlant")
+PLANTS = ("CdprPlant", "CdprCablePlant")
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -169,9 +170,10 @@ def _closed_loop(fmus, n, h=1e-3, tag=""):
     return np.array(rows)
 
 
-def test_two_instances_of_each_fmu_in_one_process(paths):
-    first = [Raw(paths[n], f"{n}_a") for n in NAMES]
-    second = [Raw(paths[n], f"{n}_b") for n in NAMES]
+@pytest.mark.parametrize("plant", PLANTS)
+def test_two_instances_of_each_fmu_in_one_process(paths, plant):
+    first = [Raw(paths[n], f"{n}_a") for n in ("CdprReference", "CdprPid", plant)]
+    second = [Raw(paths[n], f"{n}_b") for n in ("CdprReference", "CdprPid", plant)]
     a = _closed_loop(first, 100)
     b = _closed_loop(second, 100)
     np.testing.assert_array_equal(a, b)  # independent instances, same answer
@@ -180,8 +182,9 @@ def test_two_instances_of_each_fmu_in_one_process(paths):
         f.close()
 
 
-def test_reset_repeats_bit_for_bit(paths):
-    fmus = [Raw(paths[n], f"{n}_reset") for n in NAMES]
+@pytest.mark.parametrize("plant", PLANTS)
+def test_reset_repeats_bit_for_bit(paths, plant):
+    fmus = [Raw(paths[n], f"{n}_reset") for n in ("CdprReference", "CdprPid", plant)]
     a = _closed_loop(fmus, 100)
     for f in fmus:
         f.fmu.reset()

@@ -3,7 +3,9 @@ independent results: the elastic catenary, the taut string, energy conservation,
 CdprPlant in the massless limit (co-simulated through the orchestrator)."""
 from __future__ import annotations
 
+import dataclasses
 import math
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -141,7 +143,7 @@ def test_energy_is_conserved_without_damping():
     of the energy given, and shrinking with the step at least as h^2."""
     coarse, kinetic = _energy_drift(4e-4)
     fine, _ = _energy_drift(2e-4)
-    assert fine < 1e-2 * kinetic
+    assert fine < 1e-6 * kinetic
     assert fine < coarse / 3.0
 
 
@@ -175,3 +177,72 @@ def test_plant_switch_names_our_fmus(tmp_path):
                        source="s.toml")
     assert "both choose the plant FMU" in str(err.value)
     assert parse_scenario({"plant": {"fmu": "CdprCablePlant"}}).plant_fmu == "CdprCablePlant"
+
+
+# --- the switch carries to the export and to the other masters --------------------------------
+OTHER_STOP, OTHER_H, OTHER_TOL = 0.5, 1e-3, 1e-9  # s, s, m
+
+
+def _on_cable_plant(stop, **settings):
+    from other_tools import jacobi_variant
+    base = jacobi_variant(REPO / "scenarios" / "paper" / "elasto_static.toml", stop, **settings)
+    return dataclasses.replace(base, plant_fmu="CdprCablePlant")
+
+
+def _ours(tmp_path, fmu_dir, tag, **settings):
+    from orchestrator.cdpr.results import Results
+    from orchestrator.cdpr.runner import run_scenario
+    summary = run_scenario(_on_cable_plant(OTHER_STOP, **settings), tmp_path / tag, fmu_dir,
+                           progress=False)
+    assert summary["status"] == "completed", summary["error"]
+    return Results.from_csv(summary["results_csv"]).vector("plant", "x")
+
+
+@pytest.fixture(scope="module")
+def exported_cable(tmp_path_factory, fmu_dir):
+    from orchestrator.cdpr.export import export
+    return export(_on_cable_plant(OTHER_STOP), tmp_path_factory.mktemp("export_cable"), fmu_dir)
+
+
+def test_export_carries_the_cable_plant(exported_cable):
+    with zipfile.ZipFile(exported_cable["ssp"]) as z:
+        names = set(z.namelist())
+        ssd = z.read("SystemStructure.ssd").decode()
+    assert "resources/CdprCablePlant.fmu" in names and "resources/CdprPlant.fmu" not in names
+    assert 'source="resources/CdprCablePlant.fmu"' in ssd
+    osp = Path(exported_cable["osp"])
+    assert (osp.parent / "CdprCablePlant.fmu").is_file()
+    assert "CdprCablePlant.fmu" in osp.read_text()
+
+
+def test_fmpy_ssp_runs_the_exported_cable_plant_as_we_do(exported_cable, tmp_path, fmu_dir):
+    from other_tools import run_fmpy_ssp
+    theirs = run_fmpy_ssp(exported_cable["ssp"], OTHER_STOP, OTHER_H)
+    mine = _ours(tmp_path, fmu_dir, "zero", initial_inputs="zero")
+    assert len(theirs) == len(mine) - 1
+    assert np.max(np.abs(theirs - mine[1:])) < OTHER_TOL
+
+
+def test_libcosim_runs_the_exported_cable_plant_as_we_do(exported_cable, tmp_path, fmu_dir):
+    from other_tools import run_libcosim
+    ok, theirs = run_libcosim(Path(exported_cable["osp"]).parent, int(round(OTHER_STOP / OTHER_H)))
+    assert ok
+    mine = _ours(tmp_path, fmu_dir, "ns", time_grid="nanoseconds")
+    assert np.max(np.abs(theirs - mine)) < OTHER_TOL
+
+
+def test_c_master_under_env_i_runs_the_cable_plant(c_master, tmp_path, fmu_dir):
+    """tests/c_host/master.c with nothing but PATH in its environment (env -i)."""
+    from c_hosts import BARE_ENV, c_master_system, run_hidden
+    from orchestrator.cdpr.export import resolve
+    workdir = tmp_path / "host"
+    workdir.mkdir()
+    system = c_master_system(resolve(_on_cable_plant(OTHER_STOP), fmu_dir), workdir, OTHER_STOP,
+                             OTHER_H)
+    csv = workdir / "x.csv"
+    proc = run_hidden([], [str(c_master), str(system), str(csv)], BARE_ENV, workdir)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+    theirs = np.loadtxt(csv, delimiter=",", skiprows=1)
+    mine = _ours(tmp_path, fmu_dir, "jacobi")
+    assert theirs.shape == (len(mine) - 1, 4)
+    assert np.max(np.abs(theirs[:, 1:] - mine[1:])) < OTHER_TOL

@@ -23,7 +23,7 @@ from c_fmu_stubs import C_STATUS_STUBS
 
 REPO = Path(__file__).resolve().parents[1]
 HEADERS = Path(fmpy.__file__).parent / "c-code"
-NAMES = ("CdprReference", "CdprPid", "CdprPlant")
+NAMES = ("CdprReference", "CdprPid", "CdprPlant", "CdprCablePlant")
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None or fmpy.platform != "linux64",
                                reason="needs gcc on linux64")
@@ -256,7 +256,7 @@ def test_our_fmus_have_no_finding_and_pass_strict(fmu_dir):
         assert check_fmu(p) == [], p.name
     proc = cli("--strict", *paths)
     assert proc.returncode == 0, proc.stdout
-    assert "no problem found in 3 FMU(s)" in proc.stdout
+    assert f"no problem found in {len(NAMES)} FMU(s)" in proc.stdout
 
 
 def test_elf_reader_finds_the_fmi2_functions_of_our_binary(fmu_dir, tmp_path):

@@ -30,7 +30,7 @@ from c_fmu_stubs import C_STATUS_STUBS
 
 REPO = Path(__file__).resolve().parents[1]
 HEADERS = Path(fmpy.__file__).parent / "c-code"
-OURS = ("CdprReference", "CdprPid", "CdprPlant")
+OURS = ("CdprReference", "CdprPid", "CdprPlant", "CdprCablePlant")
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or fmpy.platform != "linux64",
                                 reason="needs gcc on linux64")
@@ -711,6 +711,7 @@ def test_our_fmus_pass_every_exercise_check_strictly(fmu_dir):
     proc = cli("--strict", "--exercise", "--sequences", 3, *[fmu_dir / f"{n}.fmu" for n in OURS])
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert "  SKIP exercise.non-finite (no Real input)" in proc.stdout  # CdprReference
-    assert proc.stdout.rstrip().endswith("exercise passed: 3 FMU(s), checks 32 passed, 0 failed, "
-                                         "1 skipped; 0 errors, 0 warnings (strict: warnings fail "
-                                         "too)")
+    # 11 checks each, the reference's non-finite one skipped
+    assert proc.stdout.rstrip().endswith(f"exercise passed: {len(OURS)} FMU(s), checks "
+                                         f"{11 * len(OURS) - 1} passed, 0 failed, 1 skipped; "
+                                         "0 errors, 0 warnings (strict: warnings fail too)")

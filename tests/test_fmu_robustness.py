@@ -30,7 +30,7 @@ import pytest
 from fmu_robustness_cases import ILLEGAL
 from orchestrator.fmi_status import DISCARD, ERROR
 
-NAMES = ("CdprReference", "CdprPid", "CdprPlant")
+NAMES = ("CdprReference", "CdprPid", "CdprPlant", "CdprCablePlant")
 HERE = Path(__file__).resolve().parent
 
 

@@ -40,9 +40,9 @@ MIN_NODES, MAX_NODES = 1, 64
 #: Newton: increments [m, rad] below which a step has converged, and iterations allowed.
 NEWTON_TOL = 1e-11
 NEWTON_MAX_ITER = 30
-#: The static solve of the rest state: iterations allowed, and the pseudo-time step [s] of
-#: the mass damping that lets it start from slack chains.
-STATIC_MAX_ITER, STATIC_DAMPING_STEP = 500, 1e-2
+#: The static solve of the rest state: iterations allowed, the pseudo-time step [s] of the
+#: node-mass damping that lets it start from slack chains, and its decay per iteration.
+STATIC_MAX_ITER, STATIC_DAMPING_STEP, STATIC_DAMPING_DECAY = 200, 1e-2, 0.5
 
 
 @dataclass(frozen=True)
@@ -199,8 +199,8 @@ class _Stage:
     x_hat: CableState  # predicted positions and velocities (xhat, vhat)
     node_mass: tuple  # m_n per cable
     ee_mass: float
-    #: a static solve damped by the masses: x_hat follows the iterate, so the inertia only
-    #: adds m c2 to the Jacobian (holds slack chains that have no stiffness yet)
+    #: a static solve damped by the node masses: x_hat follows the iterate, so the inertia
+    #: only adds m_n c2 to the Jacobian (holds slack chains that have no stiffness yet)
     static: bool = False
 
     def velocity(self, x, x_hat):
@@ -321,8 +321,8 @@ def _border_matrix(st: _Stage, segs, factors):
         for k in range(3):
             a[k][k] = 1.0
     else:
-        for k in range(3):
-            a[k][k] = st.ee_mass * st.c2
+        for k in range(3):  # the static solve damps the nodes only: the EE hangs taut
+            a[k][k] = 0.0 if st.static else st.ee_mass * st.c2
         for i, f in enumerate(factors):
             s_n, y_n = f.s[n], f.y_border[n - 1]
             for c in range(3):
@@ -376,8 +376,8 @@ def _apply(z: CableState, dx, dq, d_nodes) -> CableState:
 def _solve(st: _Stage, z: CableState) -> CableState:
     """Newton (Jacobian refreshed every few iterations) on the stage equations from z."""
     for it in range(STATIC_MAX_ITER if st.static else NEWTON_MAX_ITER):
-        if st.static:
-            st.x_hat = z
+        if st.static:  # the damping fades: Newton's own convergence once the chains hang
+            st.x_hat, st.c2 = z, st.c2 * STATIC_DAMPING_DECAY
         segs, r_nodes, r_ee, r_q, _ = _evaluate(st, z)
         if st.static or it % 4 == 0:
             factors = [_factor_cable(st, i, segs[i]) for i in range(3)]
@@ -428,10 +428,11 @@ def rest_state(q, cp: CableParams, f_ext=None, ee=None) -> CableState:
 
 
 def _hanging_guess(top, bottom, l_u, n):
-    """Nodes on the chord from ``top`` to ``bottom``, lowered on a parabola of sag d whose arc
-    length 8 d^2 / 3c + c exceeds l_u a little (taut segments for Newton to start from)."""
+    """Nodes on the chord c from ``top`` to ``bottom``; if the cable is longer than c, lowered
+    on a parabola of sag d whose arc length c + 8 d^2 / 3c exceeds l_u a little (taut segments
+    for Newton to start from)."""
     chord = math.dist(top, bottom)
-    extra = max(0.0, 1.0001 * l_u - chord)
+    extra = 1.001 * max(0.0, l_u - chord)
     sag = math.sqrt(3.0 * chord * extra / 8.0)
     out = []
     for j in range(n):
