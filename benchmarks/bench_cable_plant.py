@@ -2,7 +2,8 @@
 
 Prints, for each number N of lumped masses per cable, the wall and CPU time of the whole
 ``run_scenario`` call (loading the FMUs, 15 000 steps of 1 ms, writing the results) and the
-real-time factor (simulated seconds per wall second), next to the same run on CdprPlant.fmu
+real-time factor (simulated seconds per wall second, and per CPU second, which other processes
+on the machine disturb far less), next to the same run on CdprPlant.fmu
 (massless cables). The cables are steel, 1 mm (the plant's other data: the scenario's).
 
 Usage::
@@ -60,12 +61,12 @@ def main(argv=None) -> None:
                         "/tmp/bench_cable_plant.prof")
         pstats.Stats("/tmp/bench_cable_plant.prof").sort_stats("tottime").print_stats(15)
         return
-    print(f"{'plant':<22} {'wall [s]':>9} {'CPU [s]':>9} {'RTF (wall)':>11}")
-    wall, cpu = timed_run(base, fmu_dir)
-    print(f"{'CdprPlant':<22} {wall:9.2f} {cpu:9.2f} {stop / wall:11.2f}", flush=True)
-    for n in args.nodes:
-        wall, cpu = timed_run(on_cable_plant(n), fmu_dir)
-        print(f"{f'CdprCablePlant N = {n}':<22} {wall:9.2f} {cpu:9.2f} {stop / wall:11.2f}",
+    print(f"{'plant':<22} {'wall [s]':>9} {'CPU [s]':>9} {'RTF (wall)':>11} {'RTF (CPU)':>10}")
+    runs = [("CdprPlant", base)] + [(f"CdprCablePlant N = {n}", on_cable_plant(n))
+                                    for n in args.nodes]
+    for label, scenario in runs:
+        wall, cpu = timed_run(scenario, fmu_dir)
+        print(f"{label:<22} {wall:9.2f} {cpu:9.2f} {stop / wall:11.2f} {stop / cpu:10.2f}",
               flush=True)
 
 

@@ -96,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("build", help="build the three FMUs",
-                       description="Build CdprReference.fmu, CdprPid.fmu and CdprPlant.fmu.")
+                       description="Build CdprReference.fmu, CdprPid.fmu, CdprPlant.fmu and "
+                                   "CdprCablePlant.fmu.")
     p.add_argument("--out", default="fmus", help="output folder (default: fmus)")
     p.add_argument("--embed-python", action="store_true",
                    help="put a minimal Python runtime (this Python's libpython and the standard "
