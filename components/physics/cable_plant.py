@@ -28,6 +28,7 @@ Everything runs on plain floats, standard library only.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -112,8 +113,11 @@ def _inv3(a):
 
 
 def _mm(a, b):
-    return tuple(a[3 * r] * b[c] + a[3 * r + 1] * b[3 + c] + a[3 * r + 2] * b[6 + c]
-                 for r in range(3) for c in range(3))
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
 
 
 def _mv(a, v):
@@ -122,11 +126,11 @@ def _mv(a, v):
 
 
 def _sub(a, b):
-    return tuple(x - y for x, y in zip(a, b))
+    return tuple(map(operator.sub, a, b))
 
 
 def _add(a, b):
-    return tuple(x + y for x, y in zip(a, b))
+    return tuple(map(operator.add, a, b))
 
 
 def _solve_dense(a, b):
@@ -204,11 +208,16 @@ class _Stage:
     static: bool = False
 
     def velocity(self, x, x_hat):
-        return tuple(self.c1 * (a - b) for a, b in zip(x, x_hat))
+        """v = c1 (x - xhat) of a 3-vector."""
+        c1 = self.c1
+        return (c1 * (x[0] - x_hat[0]), c1 * (x[1] - x_hat[1]), c1 * (x[2] - x_hat[2]))
 
     def inertia(self, mass, x, x_hat, v_hat):
-        """m a with a = c2 (x - xhat) - c1 vhat."""
-        return tuple(mass * (self.c2 * (a - b) - self.c1 * w) for a, b, w in zip(x, x_hat, v_hat))
+        """m a with a = c2 (x - xhat) - c1 vhat, of a 3-vector."""
+        c1, c2 = self.c1, self.c2
+        return (mass * (c2 * (x[0] - x_hat[0]) - c1 * v_hat[0]),
+                mass * (c2 * (x[1] - x_hat[1]) - c1 * v_hat[1]),
+                mass * (c2 * (x[2] - x_hat[2]) - c1 * v_hat[2]))
 
 
 def _cable_segments(st: _Stage, i: int, x, v, q, qd, nodes, node_v):
@@ -340,7 +349,7 @@ def _border_matrix(st: _Stage, segs, factors):
     return a
 
 
-def _newton_update(st, segs, factors, border, r_nodes, r_ee, r_q):
+def _newton_update(st, factors, border, r_nodes, r_ee, r_q):
     """Increments (dx, dq, node increments) of one Newton iteration."""
     n = st.cp.nodes
     y_r = []
@@ -373,17 +382,26 @@ def _apply(z: CableState, dx, dq, d_nodes) -> CableState:
     return CableState(y, nodes, z.node_v)
 
 
-def _solve(st: _Stage, z: CableState) -> CableState:
-    """Newton (Jacobian refreshed every few iterations) on the stage equations from z."""
+class _Jacobian(NamedTuple):
+    """A factored Newton matrix: the cables' block-Thomas factors and the 6x6 border system."""
+
+    factors: list
+    border: list
+
+
+def _solve(st: _Stage, z: CableState, jacobian: _Jacobian | None = None):
+    """Newton on the stage equations from z, with ``jacobian`` (else one factored at z) kept
+    while it converges and refreshed every few iterations; returns (solution, the Jacobian)."""
     for it in range(STATIC_MAX_ITER if st.static else NEWTON_MAX_ITER):
         if st.static:  # the damping fades: Newton's own convergence once the chains hang
             st.x_hat, st.c2 = z, st.c2 * STATIC_DAMPING_DECAY
         segs, r_nodes, r_ee, r_q, _ = _evaluate(st, z)
-        if st.static or it % 4 == 0:
+        if st.static or jacobian is None or (it and it % 4 == 0):
             factors = [_factor_cable(st, i, segs[i]) for i in range(3)]
-            border = _border_matrix(st, segs, factors)
+            jacobian = _Jacobian(factors, _border_matrix(st, segs, factors))
         try:
-            dx, dq, d_nodes = _newton_update(st, segs, factors, border, r_nodes, r_ee, r_q)
+            dx, dq, d_nodes = _newton_update(st, jacobian.factors, jacobian.border, r_nodes,
+                                             r_ee, r_q)
         except ZeroDivisionError:
             raise GeometryError("the cable plant's Newton matrix is singular (a cable and its "
                                 "nodes are slack with no mass to hold them)") from None
@@ -393,7 +411,7 @@ def _solve(st: _Stage, z: CableState) -> CableState:
         if not math.isfinite(worst):
             break
         if worst < NEWTON_TOL:
-            return z
+            return z, jacobian
     raise GeometryError(f"the cable plant's Newton iteration did not converge in "
                         f"{it + 1} iterations (last increment {worst:.3e})")
 
@@ -424,7 +442,7 @@ def rest_state(q, cp: CableParams, f_ext=None, ee=None) -> CableState:
     c2 = STATIC_DAMPING_STEP ** -2
     st = _Stage(cp, (0.0, 0.0, 0.0, *f_ext), Locks(ee=ee is not None, winches=True), 0.0, c2,
                 z, node_mass, ee_mass, static=True)
-    return _solve(st, z)
+    return _solve(st, z)[0]
 
 
 def _hanging_guess(top, bottom, l_u, n):
@@ -465,13 +483,14 @@ def _state_of(pos, vel, nodes: int) -> CableState:
 
 
 def _stage(hat: CableState, g: float, u, cp: CableParams, locks: Locks, guess: CableState,
-           mass) -> CableState:
-    """Solve Y = hat + g f(Y) (positions x = xhat + g v, velocities v = vhat + g a)."""
+           mass, jacobian: _Jacobian | None = None):
+    """Solve Y = hat + g f(Y) (positions x = xhat + g v, velocities v = vhat + g a); returns
+    Y and the Jacobian used (both stages of a step share g, so the second may reuse it)."""
     st = _Stage(cp, tuple(u), locks, 1.0 / g, 1.0 / (g * g), hat, *mass)
-    z = _solve(st, guess)
+    z, jacobian = _solve(st, guess, jacobian)
     pos, _ = _positions_velocities(z)
     pos_hat, _ = _positions_velocities(hat)
-    return _state_of(pos, [(a - b) / g for a, b in zip(pos, pos_hat)], cp.nodes)
+    return _state_of(pos, [(a - b) / g for a, b in zip(pos, pos_hat)], cp.nodes), jacobian
 
 
 def step(state: CableState, h: float, u, cp: CableParams, locks: Locks = Locks()) -> CableState:
@@ -490,13 +509,13 @@ def step(state: CableState, h: float, u, cp: CableParams, locks: Locks = Locks()
     """
     mass = masses(state.y[6:9], cp)
     g = GAMMA * h
-    y1 = _stage(state, g, u, cp, locks, _predict(state, g, locks), mass)
+    y1, jacobian = _stage(state, g, u, cp, locks, _predict(state, g, locks), mass)
     pos, vel = _positions_velocities(state)
     _, vel1 = _positions_velocities(y1)
     c = (1.0 - GAMMA) * h
     hat = _state_of([p + c * v for p, v in zip(pos, vel1)],
                     [v + c * (v1 - v) / g for v, v1 in zip(vel, vel1)], cp.nodes)
-    return _stage(hat, g, u, cp, locks, _predict(state, h, locks), mass)
+    return _stage(hat, g, u, cp, locks, _predict(state, h, locks), mass, jacobian)[0]
 
 
 def _predict(state: CableState, h: float, locks: Locks) -> CableState:
