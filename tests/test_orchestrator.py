@@ -560,7 +560,7 @@ def test_cli_run_and_check(tmp_path, fmu_dir):
     assert summary["status"] == "completed" and summary["steps"] == 100
     assert len(Results.from_csv(tmp_path / "out" / "results.csv")) == 101
     ok = cli("check", *[str(p) for p in sorted(fmu_dir.glob("*.fmu"))])
-    assert ok.returncode == 0 and "no problem found in 3 FMU(s)" in ok.stdout
+    assert ok.returncode == 0 and "no problem found in 4 FMU(s)" in ok.stdout
     bad = tmp_path / "bad.fmu"
     bad.write_text("x")
     proc = cli("check", str(bad))
