@@ -246,3 +246,18 @@ def test_c_master_under_env_i_runs_the_cable_plant(c_master, tmp_path, fmu_dir):
     mine = _ours(tmp_path, fmu_dir, "jacobi")
     assert theirs.shape == (len(mine) - 1, 4)
     assert np.max(np.abs(theirs[:, 1:] - mine[1:])) < OTHER_TOL
+
+
+def test_study_overrides_the_plant_and_the_robot_of_every_scenario():
+    from orchestrator.cdpr.schema import StudyError, parse_study
+    scenario = str(REPO / "scenarios" / "paper" / "rigid.toml")
+    study = parse_study({"study": {"scenarios": [scenario]}, "plant": {"fmu": "CdprCablePlant"},
+                         "robot": {"rho_cable": 7850.0}})
+    assert study.plant == {"fmu": "CdprCablePlant"} and study.robot == {"rho_cable": 7850.0}
+    with pytest.raises(StudyError) as err:
+        parse_study({"study": {"scenarios": [scenario]}, "plant": {"fmu": "Rope", "n": 1}},
+                    source="s.toml")
+    lines = err.value.problems
+    assert "s.toml: [plant] fmu: 'Rope' is not allowed; allowed values: CdprPlant, CdprCablePlant" \
+        in lines
+    assert "s.toml: [plant]: unknown key 'n'; allowed keys: fmu" in lines
