@@ -232,26 +232,33 @@ def _cable_segments(st: _Stage, i: int, x, v, q, qd, nodes, node_v):
             for s in range(n + 1)]
 
 
+def _node_residuals(st: _Stage, z: CableState, segs) -> list:
+    """m_n a_j - T_{j-1} u_{j-1} + T_j u_j + m_n g e_z of every node, per cable."""
+    h, g = st.x_hat, st.cp.robot.gravity
+    out = []
+    for i in range(3):
+        m, sg = st.node_mass[i], segs[i]
+        res = []
+        for j in range(st.cp.nodes):
+            acc = st.inertia(m, z.nodes[i][j], h.nodes[i][j], h.node_v[i][j])
+            up, down = sg[j].unit, sg[j + 1].unit
+            ta, tb = sg[j].tension, sg[j + 1].tension
+            res.append((acc[0] - ta * up[0] + tb * down[0], acc[1] - ta * up[1] + tb * down[1],
+                        acc[2] - ta * up[2] + tb * down[2] + m * g))
+        out.append(res)
+    return out
+
+
 def _evaluate(st: _Stage, z: CableState):
-    """Velocities, segments and residuals at iterate z (positions, q)."""
+    """Segments and residuals (nodes, EE, winches) at iterate z (positions, q)."""
     p, n = st.cp.robot, st.cp.nodes
     h = st.x_hat
     x, q = z.y[0:3], z.y[6:9]
     v, qd = st.velocity(x, h.y[0:3]), st.velocity(q, h.y[6:9])
     node_v = [[st.velocity(pj, hj) for pj, hj in zip(z.nodes[i], h.nodes[i])] for i in range(3)]
     segs = [_cable_segments(st, i, x, v, q, qd, z.nodes, node_v) for i in range(3)]
+    r_nodes = _node_residuals(st, z, segs)
     g = p.gravity
-    r_nodes = []
-    for i in range(3):
-        m, sg = st.node_mass[i], segs[i]
-        res = []
-        for j in range(n):
-            acc = st.inertia(m, z.nodes[i][j], h.nodes[i][j], h.node_v[i][j])
-            up, down = sg[j].unit, sg[j + 1].unit
-            ta, tb = sg[j].tension, sg[j + 1].tension
-            res.append(tuple(acc[k] - ta * up[k] + tb * down[k] + (m * g if k == 2 else 0.0)
-                             for k in range(3)))
-        r_nodes.append(res)
     acc = st.inertia(st.ee_mass, x, h.y[0:3], h.y[3:6])
     f = [st.u[3 + k] + sum(segs[i][n].tension * segs[i][n].unit[k] for i in range(3))
          for k in range(3)]
@@ -260,7 +267,7 @@ def _evaluate(st: _Stage, z: CableState):
     r_q = tuple(p.inertia[i] * (st.c2 * (q[i] - h.y[6 + i]) - st.c1 * h.y[9 + i])
                 + p.friction[i] * qd[i] - st.u[i] + p.r[i] * segs[i][0].tension
                 for i in range(3))
-    return segs, r_nodes, r_ee, r_q, (v, qd, node_v)
+    return segs, r_nodes, r_ee, r_q
 
 
 class _CableFactor(NamedTuple):
@@ -395,7 +402,7 @@ def _solve(st: _Stage, z: CableState, jacobian: _Jacobian | None = None):
     for it in range(STATIC_MAX_ITER if st.static else NEWTON_MAX_ITER):
         if st.static:  # the damping fades: Newton's own convergence once the chains hang
             st.x_hat, st.c2 = z, st.c2 * STATIC_DAMPING_DECAY
-        segs, r_nodes, r_ee, r_q, _ = _evaluate(st, z)
+        segs, r_nodes, r_ee, r_q = _evaluate(st, z)
         if st.static or jacobian is None or (it and it % 4 == 0):
             factors = [_factor_cable(st, i, segs[i]) for i in range(3)]
             jacobian = _Jacobian(factors, _border_matrix(st, segs, factors))
