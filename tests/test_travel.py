@@ -252,7 +252,7 @@ def test_each_fmu_ships_what_it_runs_and_nothing_else(tmp_path, fmu_dir):
     script = textwrap.dedent(f"""
         import json, sys
         from fmpy import simulate_fmu
-        for name in ("CdprReference", "CdprPid", "CdprPlant"):
+        for name in {tuple(build.FMUS)!r}:
             simulate_fmu({str(fmu_dir)!r} + f"/{{name}}.fmu", stop_time=0.002, step_size=1e-3)
         print(json.dumps(sorted(m for m in sys.modules if m.startswith("_cdpr_"))))
     """)
