@@ -401,7 +401,8 @@ def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, t
                           cwd=tmp_path, timeout=120)
     assert proc.returncode == 0, proc.stderr
     last = proc.stdout.strip().splitlines()[-1]  # after the FMUs' warnings (slack cables)
-    assert last.startswith("ok ['_cdpr_pid_"), proc.stdout
+    assert last.startswith("ok ['_cdpr_"), proc.stdout
+    assert all(f"'_{FMUS[n]}_" in last for n in NAMES), proc.stdout  # each its own package
     assert last.endswith("[]"), proc.stdout  # none of them was imported
     assert last.count("_cdpr_") == 3
 
