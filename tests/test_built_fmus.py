@@ -404,7 +404,7 @@ def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, t
     assert last.startswith("ok ['_cdpr_"), proc.stdout
     assert all(f"'_{FMUS[n]}_" in last for n in NAMES), proc.stdout  # each its own package
     assert last.endswith("[]"), proc.stdout  # none of them was imported
-    assert last.count("_cdpr_") == 3
+    assert last.count("_cdpr_") == len(NAMES)
 
 
 def _fmu_python_sources(path):
