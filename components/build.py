@@ -1,4 +1,4 @@
-"""Build the three FMUs with pythonfmu.
+"""Build the FMUs of ``FMUS`` with pythonfmu.
 
 Each FMU is made to run in any FMI host, unchanged:
 
@@ -43,7 +43,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 #: FMU file stem -> slave module in this package (and the class it defines).
 FMUS = {"CdprReference": "cdpr_reference", "CdprPid": "cdpr_pid", "CdprPlant": "cdpr_plant",
-        "CdprEstimator": "cdpr_estimator"}
+        "CdprEstimator": "cdpr_estimator", "CdprCablePlant": "cdpr_cable_plant"}
 DEFAULT_OUT = Path("fmus")
 #: What of this package may go into an FMU (the import graph picks from it).
 _CANDIDATES = ("__init__.py", "fmi_support.py", "pythonfmu_api.py", "cdpr_variables.py", "physics")

@@ -24,8 +24,8 @@ from components.physics import plant as plant_physics
 from components.physics import reference as reference_physics
 from orchestrator.compliance import check_fmu
 
-NAMES = ("CdprReference", "CdprPid", "CdprPlant")  # the loop of paper Fig. 1
-ALL = NAMES + ("CdprEstimator",)
+ALL = ("CdprReference", "CdprPid", "CdprPlant", "CdprEstimator", "CdprCablePlant")
+PLANTS = ("CdprPlant", "CdprCablePlant")
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -170,9 +170,10 @@ def _closed_loop(fmus, n, h=1e-3, tag=""):
     return np.array(rows)
 
 
-def test_two_instances_of_each_fmu_in_one_process(paths):
-    first = [Raw(paths[n], f"{n}_a") for n in NAMES]
-    second = [Raw(paths[n], f"{n}_b") for n in NAMES]
+@pytest.mark.parametrize("plant", PLANTS)
+def test_two_instances_of_each_fmu_in_one_process(paths, plant):
+    first = [Raw(paths[n], f"{n}_a") for n in ("CdprReference", "CdprPid", plant)]
+    second = [Raw(paths[n], f"{n}_b") for n in ("CdprReference", "CdprPid", plant)]
     a = _closed_loop(first, 100)
     b = _closed_loop(second, 100)
     np.testing.assert_array_equal(a, b)  # independent instances, same answer
@@ -181,8 +182,9 @@ def test_two_instances_of_each_fmu_in_one_process(paths):
         f.close()
 
 
-def test_reset_repeats_bit_for_bit(paths):
-    fmus = [Raw(paths[n], f"{n}_reset") for n in NAMES]
+@pytest.mark.parametrize("plant", PLANTS)
+def test_reset_repeats_bit_for_bit(paths, plant):
+    fmus = [Raw(paths[n], f"{n}_reset") for n in ("CdprReference", "CdprPid", plant)]
     a = _closed_loop(fmus, 100)
     for f in fmus:
         f.fmu.reset()
@@ -366,7 +368,7 @@ def test_fmpy_simulate_fmu_matches_direct_stepping(paths):
 
 def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, tmp_path):
     """Each FMU carries its code: in a process where this repository's packages, pythonfmu and
-    numpy cannot be imported, all four FMUs run (fmpy drives them through ctypes alone)."""
+    numpy cannot be imported, all five FMUs run (fmpy drives them through ctypes alone)."""
     script = textwrap.dedent(f"""
         import sys
         import fmpy.fmi2 as fmi2  # fmpy uses numpy: read and unzip before the import guard
@@ -399,7 +401,8 @@ def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, t
                           cwd=tmp_path, timeout=120)
     assert proc.returncode == 0, proc.stderr
     last = proc.stdout.strip().splitlines()[-1]  # after the FMUs' warnings (slack cables)
-    assert last.startswith("ok ['_cdpr_estimator_"), proc.stdout
+    assert last.startswith("ok ['_cdpr_"), proc.stdout
+    assert all(f"'_{FMUS[n]}_" in last for n in ALL), proc.stdout  # each its own package
     assert last.endswith("[]"), proc.stdout  # none of them was imported
     assert last.count("_cdpr_") == len(ALL)
 

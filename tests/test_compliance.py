@@ -23,7 +23,7 @@ from c_fmu_stubs import C_STATUS_STUBS
 
 REPO = Path(__file__).resolve().parents[1]
 HEADERS = Path(fmpy.__file__).parent / "c-code"
-NAMES = ("CdprReference", "CdprPid", "CdprPlant", "CdprEstimator")
+NAMES = ("CdprReference", "CdprPid", "CdprPlant", "CdprEstimator", "CdprCablePlant")
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None or fmpy.platform != "linux64",
                                reason="needs gcc on linux64")
@@ -609,7 +609,7 @@ def test_bad_files_are_one_error_naming_the_file(tmp_path, fmu_dir):
     (tmp_path / "text.fmu").write_text("not a zip")
     with zipfile.ZipFile(tmp_path / "empty.fmu", "w") as z:
         z.writestr("readme.txt", "no model description")
-    broken = edited(fmu_dir / "CdprPid.fmu", tmp_path / "broken.fmu",
+    edited(fmu_dir / "CdprPid.fmu", tmp_path / "broken.fmu",
                     sub("</fmiModelDescription>", "</fmiModel"))
     (tmp_path / "folder.fmu").mkdir()
     for name, says in [("missing.fmu", "file does not exist"), ("text.fmu", "not a ZIP archive"),

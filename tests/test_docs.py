@@ -158,7 +158,6 @@ def problems_of(command: str) -> list[str]:
     tokens = shlex.split(command)[1:]
     if not tokens:
         return []
-    options = [t for t in tokens if t.startswith("-")]
     words = [t for t in tokens if not t.startswith("-") and t.strip("[]")]
     sub = next((w for w in words if not w.startswith("[")), None)
     if sub not in _SUBPARSERS:

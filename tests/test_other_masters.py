@@ -24,7 +24,6 @@ four, and must reproduce our Gauss-Seidel run to 1e-9 m.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys

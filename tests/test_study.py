@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -27,8 +26,8 @@ from orchestrator.cdpr.cli import main
 from orchestrator.cdpr.results import Results
 from orchestrator.cdpr.runner import run_scenario
 from orchestrator.cdpr.results import error_metrics, integral_squared_winch_error
-from orchestrator.cdpr.schema import StudyError, load_scenario, load_study, parse_scenario
-from orchestrator.cdpr.study.engine import Engine, StudyInterrupted, run_study
+from orchestrator.cdpr.schema import load_scenario, load_study, parse_scenario
+from orchestrator.cdpr.study.engine import Engine, run_study
 from orchestrator.cdpr.study.plan import plan_study
 from orchestrator.cdpr.study.rows import read_rows
 from orchestrator.cdpr.study.tune import GainSpace, WinchLoop, minimise, synthetic_cost, tune_scenario

@@ -10,7 +10,7 @@ vector is expected; it is stored as a tuple of floats.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 #: Cable exit points b_i [m], one row per cable (paper §3).
 DEFAULT_EXIT_POINTS = ((2.0, -2.0, 3.5), (-2.0, -2.0, 3.5), (0.0, 2.0, 3.5))

@@ -184,7 +184,8 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     f_ext : sequence of 3 floats, optional
         External force on the EE [N]; zero by default.
     tol : float
-        Tolerance on the force residual [N].
+        Tolerance on the force residual [N]; raised to 1.5e-15 ES, the rounding floor of the
+        tensions, for stiff cables (thick or steel ones).
     max_iter : int
         Newton iterations before giving up.
 
@@ -200,6 +201,7 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     """
     f_ext = (0.0, 0.0, 0.0) if f_ext is None else tuple(float(f) for f in f_ext)
     l_u = tuple(float(v) for v in l_u)
+    tol = max(tol, 1.5e-15 * p.es)
     x = trilaterate(p.b, l_u)
     # Start a hair below the unstretched point so that every cable is taut.
     x = (x[0], x[1], x[2] - 1e-6)
@@ -226,8 +228,13 @@ def strain_energy(lengths, l_u, p: RobotParams) -> tuple[float, float, float]:
     is held. With the winch moving, the paper's law is not a potential in (L, l_u): it keeps
     ES / L, not ES / l_u, as the stiffness, so energy is exactly conserved only at fixed l_u.
     """
-    return tuple(p.es * ((L - lu) - lu * math.log(L / lu)) if L > lu else 0.0
-                 for L, lu in zip(lengths, l_u))
+    return tuple(segment_strain_energy(p.es, L, lu) for L, lu in zip(lengths, l_u))
+
+
+def segment_strain_energy(es: float, length: float, l_u: float) -> float:
+    """Strain energy [J] of a cable (or segment) of length L and unstretched length l_u at fixed
+    l_u: ES ((L - l_u) - l_u ln(L / l_u)), 0 if slack (its L-derivative is ES (L - l_u) / L)."""
+    return es * ((length - l_u) - l_u * math.log(length / l_u)) if length > l_u else 0.0
 
 
 def mechanical_energy(y, zeta, f_ext, p: RobotParams) -> float:

@@ -13,6 +13,9 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     [fmus]                              # replace an FMU of a role; relative to this file
     plant = "my_plant.fmu"
 
+    [plant]                             # or pick one of our plant FMUs by name (not both):
+    fmu = "CdprCablePlant"              # CdprPlant (default) | CdprCablePlant (cables with mass)
+
     [controller]
     reference_model = "rigid"           # a name of the reference FMU's Enumeration: rigid |
                                         # elasto_static | elasto_dynamic | elasto_dynamic_open_loop
@@ -68,6 +71,12 @@ Study files (unknown tables and keys are errors, as in scenario files)::
     [sensing]                             # optional: overrides these keys of every scenario's
     encoder_counts = 262144               # [sensing] table (same keys and rules)
 
+    [plant]                               # optional: every scenario on this plant FMU, as a
+    fmu = "CdprCablePlant"                # scenario's [plant] table says (same key and rule)
+
+    [robot]                               # optional: set on top of every scenario's [robot]
+    rho_cable = 7850.0                    # (same rules as there)
+
     [[vary]]                              # one table per varied quantity
     parameter = "plant.m"                 # "instance.FMI name" (plant, reference, pid) or
                                           # "controller.kp" (kp, ki, kd; grids: any key);
@@ -102,7 +111,7 @@ from components.physics.params import PAPER_GAINS
 from ..core.algorithms import ALGORITHMS, Jacobi
 from ..core.errors import CosimError
 from ..core.execution import Execution, step_count
-from .roles import DEFAULT_ORDER
+from .roles import DEFAULT_ORDER, PLANT_FMUS
 
 ROLE_NAMES = DEFAULT_ORDER
 #: The paper's gains (Kp, Ki, Kd) of each of its reference models, by the name the reference
@@ -500,6 +509,8 @@ class Scenario:
         Free text.
     fmus : dict
         Role -> FMU path chosen by the scenario (roles left out use the defaults).
+    plant_fmu : str
+        Which of our plant FMUs fills the plant role when ``fmus`` names none.
     controller : Controller
         Reference model and gains.
     simulation : Simulation
@@ -521,6 +532,7 @@ class Scenario:
     name: str
     description: str = ""
     fmus: dict = field(default_factory=dict)
+    plant_fmu: str = PLANT_FMUS[0]
     controller: Controller = field(default_factory=Controller)
     simulation: Simulation = field(default_factory=Simulation)
     robot: dict = field(default_factory=dict)
@@ -537,8 +549,10 @@ class Scenario:
 
 
 #: The tables of a scenario file.
-SCENARIO_TABLES = ("scenario", "fmus", "controller", "simulation", "robot", "parameters",
+SCENARIO_TABLES = ("scenario", "fmus", "plant", "controller", "simulation", "robot", "parameters",
                    "model", "estimator", "sensing")
+#: The keys of a [plant] table (scenario or study) and their checks.
+PLANT_CHECKS = {"fmu": one_of(*PLANT_FMUS)}
 
 
 def _fmu_paths(table: Table, base_dir: Path | None) -> dict:
@@ -578,6 +592,11 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     controller = Controller.from_table(top.sub("controller", Controller.CHECKS))
     simulation = Simulation.from_table(top.sub("simulation", Simulation.CHECKS))
     fmus = _fmu_paths(top.sub("fmus", ROLE_NAMES), base_dir)
+    plant = top.sub("plant", PLANT_CHECKS)
+    plant_fmu = plant.read("fmu", PLANT_CHECKS["fmu"])
+    if plant_fmu is not None and "plant" in fmus:
+        plant.fail("fmu", f"'{plant_fmu}' and [fmus] plant = '{fmus['plant']}' both choose the "
+                   "plant FMU; keep one")
     robot = top.sub("robot")
     robot_values = {k: robot.read(k, scalar) for k in robot.data}
     parameters = _parameter_tables(top.sub("parameters"))
@@ -589,7 +608,8 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
         if estimator is None and "estimator" in table:
             problems.add(where, "the scenario has no [estimator] table, so no estimator runs")
     problems.raise_if_any()
-    return Scenario(name=meta.name, description=meta.description, fmus=fmus, controller=controller,
+    return Scenario(name=meta.name, description=meta.description, fmus=fmus,
+                    plant_fmu=plant_fmu or PLANT_FMUS[0], controller=controller,
                     simulation=simulation, robot=robot_values, parameters=parameters,
                     model_parameters=model, estimator=estimator, sensing=sensing, source=source)
 
@@ -814,6 +834,8 @@ class Study:
         Keys that override every scenario's [simulation] table.
     sensing : dict
         Keys that override every scenario's [sensing] table.
+    plant, robot : dict
+        Keys that override every scenario's [plant] and [robot] tables.
     vary : tuple of Vary
         The varied quantities, ``[*]`` expanded.
     source : str
@@ -827,6 +849,8 @@ class Study:
     description: str = ""
     simulation: dict = field(default_factory=dict)
     sensing: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+    robot: dict = field(default_factory=dict)
     vary: tuple = ()
     calibration: "CalibrationSettings | None" = None
     source: str = "<memory>"
@@ -851,6 +875,8 @@ class Study:
         """What defines the study's samples, except their number (for the fingerprint)."""
         return {"name": self.name, "seed": self.seed, "simulation": self.simulation,
                 **({"sensing": self.sensing} if self.sensing else {}),
+                **({"plant": self.plant} if self.plant else {}),
+                **({"robot": self.robot} if self.robot else {}),
                 "vary": [[v.target, v.name, v.draw, v.relative, v.spread, list(v.values)]
                          for v in self.vary],
                 **({"calibration": dataclasses.asdict(self.calibration)} if self.calibration else {})}
@@ -866,7 +892,7 @@ class Study:
 
 
 #: The tables of a study file.
-STUDY_TABLES = ("study", "simulation", "sensing", "vary", "calibration")
+STUDY_TABLES = ("study", "simulation", "sensing", "plant", "robot", "vary", "calibration")
 
 
 def _vary_entries(problems: Problems, entries) -> tuple:
@@ -906,7 +932,10 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
     default_name = Path(source).stem if source != "<memory>" else "study"
     meta = StudySection.from_table(top.sub("study", StudySection.KEYS), default_name, base_dir)
     overrides = {table: _overrides(top.sub(table, checks), checks) for table, checks
-                 in (("simulation", Simulation.CHECKS), ("sensing", Sensing.CHECKS))}
+                 in (("simulation", Simulation.CHECKS), ("sensing", Sensing.CHECKS),
+                     ("plant", PLANT_CHECKS))}
+    robot = top.sub("robot")
+    robot_overrides = {k: robot.data[k] for k in robot.data if robot.read(k, scalar) is not None}
     vary = _vary_entries(problems, data.get("vary", []))
     calibration = (CalibrationSettings.from_table(top.sub("calibration", CalibrationSettings.CHECKS),
                                                   base_dir) if "calibration" in data else None)
@@ -916,7 +945,8 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
     problems.raise_if_any()
     return Study(name=meta.name, description=meta.description, scenarios=meta.scenarios,
                  samples=meta.samples, seed=meta.seed, simulation=overrides["simulation"],
-                 sensing=overrides["sensing"], vary=vary, calibration=calibration, source=source)
+                 sensing=overrides["sensing"], plant=overrides["plant"], robot=robot_overrides,
+                 vary=vary, calibration=calibration, source=source)
 
 
 def load_study(path) -> Study:

@@ -174,9 +174,9 @@ def exercise_fmu(fmu, *, timeout: float = 30.0, seed: int = 0, sequences: int = 
     label = fmu.name
     ids = [f"exercise.{c}" if not c.startswith("exercise.") else c for c in (checks or NAMES)]
     try:
-        _md, why = _loadable(fmu)
+        why = _loadable(fmu)[1]
     except Exception as exc:
-        _md, why = None, f"cannot open: {exc}"
+        why = f"cannot open: {exc}"
     if why:
         return [check_result(LOAD.id, [finding(label, LOAD.id, f"{label}: {why}")])] + \
                [CheckResult(i, SKIP, [], "not run: see exercise.load") for i in ids]

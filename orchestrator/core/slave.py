@@ -14,7 +14,6 @@ from ctypes import byref
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
