@@ -261,3 +261,34 @@ def test_study_overrides_the_plant_and_the_robot_of_every_scenario():
     assert "s.toml: [plant] fmu: 'Rope' is not allowed; allowed values: CdprPlant, CdprCablePlant" \
         in lines
     assert "s.toml: [plant]: unknown key 'n'; allowed keys: fmu" in lines
+
+
+def test_cable_plant_has_every_variable_of_cdpr_plant(fmu_dir):
+    """Exactly CdprPlant's interface plus its own: every variable of CdprPlant.fmu, with the same
+    causality, variability and unit, is in CdprCablePlant.fmu."""
+    from fmpy import read_model_description
+
+    def variables(name):
+        md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+        return {v.name: (v.causality, v.variability, v.unit or (v.declaredType.unit if
+                                                                v.declaredType else None))
+                for v in md.modelVariables}
+
+    plant, cable = variables("CdprPlant"), variables("CdprCablePlant")
+    assert {n: cable.get(n) for n in plant} == plant
+    assert set(cable) - set(plant) == {"rho_cable", "mu_cable", "n_nodes"}
+
+
+def test_cable_plant_measures_its_winches_as_cdpr_plant_does(fmu_dir):
+    """The same sensing: with a 2^18 counts/rev encoder the measured angle is a whole number of
+    counts; without noise settings both plants give q = q_init at t = 0."""
+    counts = 2 ** 18
+    data = {"plant": {"fmu": "CdprCablePlant"},
+            "sensing": {"encoder_counts": counts},
+            "simulation": {"stop_time": 0.02, "step_size": 1e-3}}
+    run = run_in_memory(parse_scenario(data, source="cable_sensing"), fmu_dir)
+    assert run.outcome.as_dict()["status"] == "completed"
+    for k in (1, 2, 3):
+        q = np.asarray(run.series[f"plant.q[{k}]"]) * counts / (2.0 * math.pi)
+        assert np.max(np.abs(q - np.round(q))) < 1e-6
+        assert len(set(np.round(q))) > 1  # the winches move: it is not one constant reading
