@@ -157,11 +157,23 @@ SEQUENCE = """
 """
 
 
+#: pythonfmu's binary releases its Python state twice at process exit (`exit-double-release`,
+#: docs/pythonfmu-0.7-defects.md), which sometimes aborts with "corrupted double-linked list"
+#: after the record is printed. The old path's process therefore leaves with os._exit, before
+#: the exit handlers; the front end's own exit is tested in test_fmu_robustness.py.
+LEAVE_BEFORE_EXIT_HANDLERS = """
+    import os
+    sys.stdout.flush()
+    os._exit(0)
+"""
+
+
 def test_values_are_bit_identical_to_the_old_path(fmu_dir, pythonfmu_binary_dir, tmp_path):
     """The recorded sequence gives the same bits through the front end (values held in C, one
     exchange per step) as through pythonfmu's binary (every get and set a call into Python)."""
     new = run(tmp_path, f"folder = {str(fmu_dir)!r}\n", SEQUENCE)
-    old = run(tmp_path, f"folder = {str(pythonfmu_binary_dir)!r}\n", SEQUENCE)
+    old = run(tmp_path, f"folder = {str(pythonfmu_binary_dir)!r}\n", SEQUENCE,
+              LEAVE_BEFORE_EXIT_HANDLERS)
     for kind in new:
         assert len(new[kind]) > 100
         assert new[kind] == old[kind], kind
