@@ -556,6 +556,11 @@ def test_repeated_instantiation_keeps_the_entry_modules_namespace_alive(pythonfm
                        for r in gc.get_referrers(namespace))  # references, not referrers
             counts.append([sys.getrefcount(namespace) - 1, held])
         print(json.dumps([counts[0], counts[-1]]))
+        # Leave before pythonfmu's exit double release (docs/pythonfmu-0.7-defects.md), which
+        # can abort at exit whatever the counts were.
+        import os
+        sys.stdout.flush()
+        os._exit(0)
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           cwd=tmp_path, timeout=120)
