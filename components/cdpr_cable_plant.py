@@ -9,9 +9,8 @@ from __future__ import annotations
 import math
 
 from .cdpr_plant import CdprPlant, default_robot
-from .fmi_support import FmuInputError, StepRefused
+from .fmi_support import FmuInputError
 from .physics import cable_plant, plant
-from .physics.geometry import GeometryError
 
 #: Default material density [kg/m3]: aluminium, the material of the paper's E = 70 GPa.
 DEFAULT_DENSITY = 2700.0
@@ -56,7 +55,7 @@ class CdprCablePlant(CdprPlant):
                                  DEFAULT_NODES, cable_plant.MIN_NODES, cable_plant.MAX_NODES)
         t.depends_initially(["mu_cable"], ["rho_cable", "d_cable"])
         t.depends_initially(["x", "tau"], ["rho_cable", "n_nodes"])
-        self._state: cable_plant.CableState | None = None
+        self._state: cable_plant.CableState | None = None  # until initialization
 
     def _build_cable_params(self) -> cable_plant.CableParams:
         robot = self._build_params()
@@ -68,40 +67,29 @@ class CdprCablePlant(CdprPlant):
             raise FmuInputError("; ".join(problems))
         return params
 
-    def _initialize(self):
-        self._params = self._build_cable_params()
-        self._sensing = self._sensing_params()
-        self._sample = 0
-        self._state = cable_plant.rest_state(self.q_init, self._params, self.f_ext)
-        self._publish()
+    # --- the model: lumped-mass cables (physics.cable_plant); its state is a CableState -------
+    def _model_params(self) -> cable_plant.CableParams:
+        return self._build_cable_params()
 
-    def _step(self, current_time, step_size):
-        state = self._state
+    def _rest_state(self):
+        return cable_plant.rest_state(self.q_init, self._params, self.f_ext)
+
+    def _advance(self, state, current_time, step_size):
         u = (*self.zeta, *self.f_ext)
-        try:
-            n = plant.substeps(step_size, self.h_max[0])
-            for _ in range(n):
-                state = cable_plant.step(state, step_size / n, u, self._params)
-            cable_plant.check_state(state, self._params)
-        except (GeometryError, ValueError) as exc:
-            raise StepRefused(str(exc)) from None
-        self._state = state
-        self._sample += 1
-        self._publish(current_time + step_size)
+        n = plant.substeps(step_size, self.h_max[0])
+        for _ in range(n):
+            state = cable_plant.step(state, step_size / n, u, self._params)
+        cable_plant.check_state(state, self._params)
+        return state
 
-    def _internal(self):
-        state = None if self._state is None else cable_plant.flatten(self._state)
-        return {"state": state, "slack": self._slack, "sample": self._sample}
+    def _motion(self, state):
+        return state.y
 
-    def _restore(self, internal):
-        nodes = int(self.n_nodes[0])
-        self._state = (None if internal["state"] is None
-                       else cable_plant.unflatten(internal["state"], nodes))
-        self._slack = list(internal["slack"])
-        self._sample = int(internal["sample"])
-        self._params = self._build_cable_params() if self.ready else None
-        self._sensing = self._sensing_params()
+    def _cable_tensions(self, state):
+        return [t[0] for t in cable_plant.tensions(state, self._params)]
 
-    def _publish(self, time=None):
-        self._publish_motion(self._state.y)
-        self._report_tensions([t[0] for t in cable_plant.tensions(self._state, self._params)], time)
+    def _pack(self, state):
+        return None if state is None else cable_plant.flatten(state)
+
+    def _unpack(self, saved):
+        return None if saved is None else cable_plant.unflatten(saved, int(self.n_nodes[0]))

@@ -75,7 +75,7 @@ class CdprPlant(CdprSlave):
         t.depends_initially(["q"], ["encoder_counts", "q_noise", "noise_seed"])
         t.depends_initially(["qd"], ["qd_noise", "noise_seed"])
         t.depends_initially(["v"], [])
-        self._y = [0.0] * plant.N_STATES
+        self._state = [0.0] * plant.N_STATES
         self._sample = 0  # communication points since initialization: selects the noise
         self._sensing = SensingParams()
         self._slack = [False, False, False]
@@ -103,39 +103,64 @@ class CdprPlant(CdprSlave):
             raise FmuInputError("; ".join(problems))
         return params
 
+    # The life cycle, the same for every plant model; the model's own part is in the hooks
+    # below (CdprCablePlant overrides them).
     def _initialize(self):
-        self._params = self._build_params()
+        self._params = self._model_params()
         self._sensing = self._sensing_params()
         self._sample = 0
-        self._y = plant.rest_state(self.q_init, self._params, self.f_ext)
+        self._state = self._rest_state()
         self._publish()
 
     def _step(self, current_time, step_size):
         try:
-            y = plant.integrate(plant.plant_rhs, current_time, self._y, step_size,
-                                (*self.zeta, *self.f_ext), self._params, self.h_max[0])
-            plant.check_state(y, self._params)
+            state = self._advance(self._state, current_time, step_size)
         except (GeometryError, ValueError) as exc:
             raise StepRefused(str(exc)) from None
-        self._y = y
+        self._state = state
         self._sample += 1
         self._publish(current_time + step_size)
 
     def _internal(self):
-        return {"y": self._y, "slack": self._slack, "sample": self._sample}
+        return {"state": self._pack(self._state), "slack": self._slack, "sample": self._sample}
 
     def _restore(self, internal):
-        self._y = list(internal["y"])
+        self._state = self._unpack(internal["state"])
         self._slack = list(internal["slack"])
         self._sample = int(internal["sample"])
-        self._params = self._build_params() if self.ready else None
+        self._params = self._model_params() if self.ready else None
         self._sensing = self._sensing_params()
 
     def _publish(self, time=None):
-        y = self._y
-        self._publish_motion(y)
-        _, tau = plant.plant_rhs(self._time, y, (*self.zeta, *self.f_ext), self._params)
-        self._report_tensions(tau, time)
+        self._publish_motion(self._motion(self._state))
+        self._report_tensions(self._cable_tensions(self._state), time)
+
+    # --- the model: massless cables (physics.plant); its state is the list y -------------------
+    def _model_params(self) -> RobotParams:
+        return self._build_params()
+
+    def _rest_state(self):
+        return plant.rest_state(self.q_init, self._params, self.f_ext)
+
+    def _advance(self, state, current_time, step_size):
+        """The state a step later; GeometryError or ValueError if the step fails."""
+        y = plant.integrate(plant.plant_rhs, current_time, state, step_size,
+                            (*self.zeta, *self.f_ext), self._params, self.h_max[0])
+        plant.check_state(y, self._params)
+        return y
+
+    def _motion(self, state):
+        """The state's y (EE position and velocity, winch angles and speeds)."""
+        return state
+
+    def _cable_tensions(self, state):
+        return plant.plant_rhs(self._time, state, (*self.zeta, *self.f_ext), self._params)[1]
+
+    def _pack(self, state):
+        return state
+
+    def _unpack(self, saved):
+        return list(saved)
 
     def _publish_motion(self, y) -> None:
         """Publish the EE's motion and the winches' as the encoders measure them."""
