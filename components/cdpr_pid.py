@@ -45,7 +45,9 @@ class CdprPid(CdprSlave):
     def _build_gains(self) -> PidGains:
         limit = tuple(self.zeta_max) if self.limit_on[0] else (math.inf,) * 3
         gains = PidGains(kp=self.kp, ki=self.ki, kd=self.kd, limit=limit)
-        problems = self.table.bound_problems() + gains.problems()
+        # The declared bounds first; the physics' own checks (NaN, which no bound catches) only
+        # when those hold, so that a value out of both is one message, not two.
+        problems = self.table.bound_problems() or gains.problems()
         if problems:
             raise FmuInputError("; ".join(problems))
         return gains

@@ -1,7 +1,9 @@
 """Tier 4: the orchestrator with the real FMUs; scenarios, errors, the CLI."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import shutil
 import subprocess
@@ -228,11 +230,22 @@ def test_two_instances_of_one_fmu_in_a_run(tmp_path, fmu_dir):
 def reproduced(tmp_path_factory, fmu_dir):
     from orchestrator.cdpr.reproduce import reproduce
     out = tmp_path_factory.mktemp("reproduce")
-    return out, reproduce(out, fmu_dir, jobs=2)
+    progress = io.StringIO()  # not a terminal: the progress is plain lines
+    with contextlib.redirect_stderr(progress):
+        summary = reproduce(out, fmu_dir, jobs=2)
+    return out, summary, progress.getvalue()
+
+
+def test_reproduce_says_each_scenario_done_as_it_goes(reproduced):
+    lines = [x for x in reproduced[2].splitlines() if x.startswith("reproduce: ")]
+    done = [x for x in lines if " scenarios done (" in x]
+    assert [x.split()[1] for x in done] == [f"{k}/6" for k in range(1, 7)], lines
+    assert sorted(x.split("(")[1].split()[0] for x in done) == sorted(reproduced[1]["results"])
+    assert "checking the FMUs" in lines[0]
 
 
 def test_paper_scenarios_land_in_the_bands(reproduced):
-    _, summary = reproduced
+    _, summary, _ = reproduced
     r = summary["results"]
     assert all(v["status"] == "completed" for v in r.values())
     assert 6.5 <= r["rigid"]["rms_norm_mm"] <= 10.5
@@ -243,7 +256,7 @@ def test_paper_scenarios_land_in_the_bands(reproduced):
 
 
 def test_reproduce_writes_summary_table_and_figures(reproduced):
-    out, summary = reproduced
+    out, summary, _ = reproduced
     on_disk = json.loads((out / "summary.json").read_text())
     assert set(on_disk["results"]) == {"rigid", "elasto_static", "elasto_dynamic",
                                        "elasto_dynamic_open_loop", "elasto_static_winch_ff",
@@ -260,7 +273,7 @@ def test_reproduce_writes_summary_table_and_figures(reproduced):
 
 def test_paper_results_match_the_golden_values(reproduced):
     """Regression: the numbers this implementation produced when it was written."""
-    _, summary = reproduced
+    _, summary, _ = reproduced
     golden = json.loads((REPO / "tests" / "golden" / "paper_metrics.json").read_text())
     for name, metrics in golden.items():
         for key, value in metrics.items():
@@ -270,7 +283,7 @@ def test_paper_results_match_the_golden_values(reproduced):
 def test_winch_feedforward_strategies_beat_the_papers_best(reproduced):
     """Issue 9: with the winches in the feed-forward, elasto-static lands below 0.1 mm (an
     independent fixed-step loop with finite-difference derivatives gives about 0.04 mm)."""
-    out, summary = reproduced
+    out, summary, _ = reproduced
     r = summary["results"]
     assert r["elasto_static_winch_ff"]["rms_norm_mm"] <= 0.1
     assert r["elasto_dynamic_winch_ff"]["rms_norm_mm"] < r["elasto_dynamic"]["rms_norm_mm"] / 10
@@ -286,7 +299,7 @@ def test_winch_feedforward_strategies_beat_the_papers_best(reproduced):
 
 def test_beyond_results_match_the_golden_values(reproduced):
     """Regression of the two strategies beyond the paper (tests/golden/beyond_metrics.json)."""
-    _, summary = reproduced
+    _, summary, _ = reproduced
     golden = json.loads((REPO / "tests" / "golden" / "beyond_metrics.json").read_text())
     assert set(golden) == {"elasto_static_winch_ff", "elasto_dynamic_winch_ff"}
     for name, metrics in golden.items():
@@ -297,7 +310,7 @@ def test_beyond_results_match_the_golden_values(reproduced):
 def test_paper_results_match_the_independent_implementation(reproduced):
     """An independent implementation with the same set-up (docs/model.md), to its printed digits."""
     from orchestrator.cdpr.reproduce import INDEPENDENT
-    _, summary = reproduced
+    _, summary, _ = reproduced
     for name, metrics in INDEPENDENT.items():
         for key, value in metrics.items():
             assert abs(summary["results"][name][key] - value) <= 0.005, (name, key)

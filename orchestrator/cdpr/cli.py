@@ -41,7 +41,7 @@ def _run(args) -> int:
 
 def _reproduce(args) -> int:
     from .reproduce import reproduce
-    summary = reproduce(args.out, args.fmus, jobs=args.jobs)
+    summary = reproduce(args.out, args.fmus, jobs=args.jobs, progress=not args.quiet)
     print((Path(args.out) / "table.md").read_text(), end="")
     failed = [n for n, r in summary["results"].items() if r["status"] != "completed"]
     print(f"wrote {Path(args.out) / 'summary.json'} and figures in {args.out} "
@@ -75,7 +75,9 @@ def _calibrate(args) -> int:
     problems = Problems("command line")
     settings = CalibrationSettings.from_table(Table(problems, "calibrate", given))
     problems.raise_if_any()
-    cal = calibrate(scenario, settings, args.fmus)
+    from ..core.progress import TaskProgress
+    with TaskProgress(0, f"calibrate {scenario.name}", "pose", enabled=not args.quiet) as progress:
+        cal = calibrate(scenario, settings, args.fmus, progress=progress)
     written = write_calibration(cal, args.out, scenario.source)
     ident = cal.result.identifiability
     print(f"{scenario.name}: {len(cal.poses)} poses, rank {ident.rank}, condition "
@@ -105,10 +107,21 @@ def _scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
 
 
+def _version() -> str:
+    """The installed distribution's version (``pyproject.toml``'s), or where it is not
+    installed, that it is run from a source tree."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("cdpr-cosim")
+    except PackageNotFoundError:
+        return "(not installed: run from a source tree)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cdpr-cosim", description=(
         "Elasto-dynamic model-based control of a cable-driven parallel robot "
         "as FMI 2.0 co-simulation FMUs."))
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress and FMU messages")
     parser.add_argument("--traceback", action="store_true", help="show a traceback on errors")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -136,7 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--fmus", default="fmus", help="folder of the FMUs (default: fmus)")
     p.add_argument("--jobs", type=int, default=None,
-                   help="scenarios run in parallel (default: number of CPUs, at most 4)")
+                   help="scenarios run in parallel (default: the number of CPUs, at most one per scenario)")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("export", help="write a scenario as SSP 1.0 and as an OSP system structure",
@@ -164,6 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="seed of the noise (default 0)")
     p.add_argument("--hold-time", dest="hold_time", type=float,
                    help="how long each pose is held [s] (default 8)")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=_calibrate)
 
     from .study.cli import add_study_arguments, add_tune_arguments

@@ -13,13 +13,14 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from components.physics.params import DEFAULT_EXIT_POINTS
 
 from . import plotting
 from ..core.errors import CosimError
+from ..core.progress import TaskProgress
 from .results import Results
 from .runner import run_scenario
 from .schema import MODEL_GAINS, load_scenario
@@ -117,9 +118,26 @@ def write_table(results: dict, path) -> str:
     return text
 
 
-def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None) -> dict:
+def _run_all(tasks, jobs: int, progress: TaskProgress) -> dict:
+    """Strategy name -> run summary, ``jobs`` at a time; ``progress`` counts each run done."""
+    runs = {}
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for name, run in map(Future.result, as_completed(pool.submit(_run_one, t) for t in tasks)):
+                runs[name] = run
+                progress.advance(f"{name} {run['status']}")
+    else:
+        for task in tasks:
+            name, run = _run_one(task)
+            runs[name] = run
+            progress.advance(f"{name} {run['status']}")
+    return runs
+
+
+def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool = True) -> dict:
     """Build the FMUs if needed, run the four paper scenarios and the two beyond the paper,
-    write summary, table and figures.
+    write summary, table and figures; ``progress``: show each scenario done (a bar on a
+    terminal, a line otherwise).
 
     Returns
     -------
@@ -129,16 +147,15 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    ensure_fmus(fmu_dir)
     # The slowest runs (the elasto-dynamic predictors) first, so that the pool ends together.
     order = sorted(ALL_STRATEGIES, key=lambda n: not n.startswith("elasto_dynamic"))
     tasks = [(name, str(scenario_path(name)), str(out_dir / name), str(fmu_dir)) for name in order]
     jobs = jobs or min(len(tasks), os.cpu_count() or 1)
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            runs = dict(pool.map(_run_one, tasks))
-    else:
-        runs = dict(map(_run_one, tasks))
+    with TaskProgress(len(tasks), "reproduce", "scenario", enabled=progress) as bar:
+        bar.note(f"checking the FMUs in {fmu_dir} (built when missing or stale)")
+        ensure_fmus(fmu_dir)
+        bar.note(f"running {len(tasks)} scenarios, {jobs} at a time")
+        runs = _run_all(tasks, jobs, bar)
 
     results, series = {}, {}
     for name in ALL_STRATEGIES:

@@ -130,6 +130,14 @@ def execute(execution: Execution) -> Run:
     return Run(outcome, Results(execution.observers[0].series()), execution.system.fmus)
 
 
+def fmu_records(fmus: dict) -> dict:
+    """Instance -> the FMU it ran: ``{"path": absolute path, "sha256": hex digest}``, so that a
+    summary tells exactly which build produced it (as a study's study.json does)."""
+    from .study.samples import file_digest
+    return {inst: {"path": str(Path(path).resolve()), "sha256": file_digest(path)}
+            for inst, path in fmus.items()}
+
+
 def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = True) -> dict:
     """Run a scenario; write ``results.csv`` and ``summary.json`` into ``out_dir``.
 
@@ -156,7 +164,8 @@ def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = T
                "estimator": None if scenario.estimator is None else scenario.estimator.settings,
                "sensing": dataclasses.asdict(scenario.sensing), "algorithm": sim.algorithm,
                "step_size_s": sim.step_size, "stop_time_s": sim.stop_time,
-               "fmus": run.fmus, "results_csv": str(csv_path), "rows_recorded": len(run.series)}
+               "fmus": fmu_records(run.fmus), "results_csv": str(csv_path),
+               "rows_recorded": len(run.series)}
     summary.update(run.outcome.as_dict())
     metrics = run.metrics()
     if metrics is not None:

@@ -30,7 +30,8 @@ INITIAL_ESTIMATES = tuple([("m_init", "m")] + [(f"{e}[{i}]", f"{r}[{i}]") for e,
                           (("J_init", "J"), ("f_v_init", "f_v"), ("r", "r")) for i in (1, 2, 3)])
 #: The reference FMU's parameter that selects the reference model (an Enumeration).
 MODEL_VARIABLE = ("reference", "model")
-_GAIN_NAMES = {"kp": "Kp", "ki": "Ki", "kd": "Kd"}
+#: [controller] gain key -> the name of the PID's (and the reference's) gain variables, per winch.
+GAIN_VARIABLES = {"kp": "Kp", "ki": "Ki", "kd": "Kd"}
 
 
 def _reserved() -> dict:
@@ -42,7 +43,7 @@ def _reserved() -> dict:
     for c in DEFAULT_CONNECTIONS:
         out[(c.target, c.target_var)] = f"is a connected input, set from {c.source}.{c.source_var}"
     for inst in ("pid", "reference"):
-        for name in (f"{g}[{i}]" for g in _GAIN_NAMES.values() for i in (1, 2, 3)):
+        for name in (f"{g}[{i}]" for g in GAIN_VARIABLES.values() for i in (1, 2, 3)):
             out[(inst, name)] = "is set by [controller] kp, ki, kd"
     out[MODEL_VARIABLE] = "is set by [controller] reference_model"
     out[("reference", "winch_feedforward")] = "is set by [controller] winch_feedforward"
@@ -101,7 +102,7 @@ def _controller_values(scenario: Scenario, variables_of: dict, out: dict, proble
     # replacement FMU without gain parameters is fine unless the scenario set gains itself.
     for key in GAIN_KEYS:
         for i, g in enumerate(getattr(c, key), start=1):
-            name = f"{_GAIN_NAMES[key]}[{i}]"
+            name = f"{GAIN_VARIABLES[key]}[{i}]"
             for inst in ("pid", "reference"):
                 if name in variables_of.get(inst, {}) or (inst == "pid" and c.gains_given):
                     out[inst][name] = g

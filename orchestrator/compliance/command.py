@@ -66,6 +66,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fmi2DoStep calls per run in the comparisons (default: 5)")
     g.add_argument("--checks", metavar="LIST", type=_checks, default=None,
                    help="comma-separated checks to run (default: all)")
+    g.add_argument("--quiet", action="store_true",
+                   help="no progress display (on standard error) while the checks run")
 
 
 def run(args) -> int:
@@ -81,7 +83,8 @@ def run(args) -> int:
     if args.exercise:
         from .exercise import exercise_fmus
         exercised = exercise_fmus(args.fmu, timeout=args.timeout, seed=args.seed,
-                                  sequences=args.sequences, steps=args.steps, checks=args.checks)
+                                  sequences=args.sequences, steps=args.steps, checks=args.checks,
+                                  progress=not args.quiet)
     if args.junit:
         Path(args.junit).write_bytes(report.junit(results, args.strict, exercised))
     if args.json:

@@ -166,33 +166,52 @@ def _loadable(fmu: Path):
     return md, None
 
 
+def check_ids(checks=None) -> list[str]:
+    """The ids of the checks named in ``checks`` (all when None), ``exercise.`` prefixed."""
+    return [f"exercise.{c}" if not c.startswith("exercise.") else c for c in (checks or NAMES)]
+
+
 def exercise_fmu(fmu, *, timeout: float = 30.0, seed: int = 0, sequences: int = 20,
-                 steps: int = 5, checks=None) -> list[CheckResult]:
-    """Every check (or those named in ``checks``) on one FMU, each in its own process."""
+                 steps: int = 5, checks=None, progress=None) -> list[CheckResult]:
+    """Every check (or those named in ``checks``) on one FMU, each in its own process;
+    ``progress`` (a :class:`~orchestrator.core.progress.TaskProgress`, or None) counts each
+    check done."""
     from fmpy import extract
     fmu = Path(fmu)
     label = fmu.name
-    ids = [f"exercise.{c}" if not c.startswith("exercise.") else c for c in (checks or NAMES)]
+    ids = check_ids(checks)
     try:
         why = _loadable(fmu)[1]
     except Exception as exc:
         why = f"cannot open: {exc}"
     if why:
+        if progress is not None:
+            for i in ids:
+                progress.advance(f"{label} {i} not run")
         return [check_result(LOAD.id, [finding(label, LOAD.id, f"{label}: {why}")])] + \
                [CheckResult(i, SKIP, [], "not run: see exercise.load") for i in ids]
     unzipped = str(extract(str(fmu)))
     try:
-        out = [run_check(fmu, unzipped, i, timeout=timeout, seed=seed, sequences=sequences,
-                         steps=steps) for i in ids]
+        out = []
+        for i in ids:
+            out.append(run_check(fmu, unzipped, i, timeout=timeout, seed=seed,
+                                 sequences=sequences, steps=steps))
+            if progress is not None:
+                progress.advance(f"{label} {i} {out[-1].outcome}")
     finally:
         import shutil
         shutil.rmtree(unzipped, ignore_errors=True)
     return out
 
 
-def exercise_fmus(paths, **kw) -> dict[str, list[CheckResult]]:
-    """:func:`exercise_fmu` of each path, keyed by the path as given."""
-    return {str(p): exercise_fmu(p, **kw) for p in paths}
+def exercise_fmus(paths, progress: bool = False, **kw) -> dict[str, list[CheckResult]]:
+    """:func:`exercise_fmu` of each path, keyed by the path as given; ``progress``: show each
+    check done on standard error (a bar on a terminal, a line otherwise)."""
+    from ..core.progress import TaskProgress
+    paths = list(paths)
+    total = len(paths) * len(check_ids(kw.get("checks")))
+    with TaskProgress(total, "check --exercise", "check", enabled=progress) as bar:
+        return {str(p): exercise_fmu(p, progress=bar, **kw) for p in paths}
 
 
 def failed(results) -> bool:

@@ -1,7 +1,8 @@
 """Formatting CSV rows in a process of its own, off the co-simulation's hot path.
 
-Formatting a row of doubles with ``%.17g`` (17 significant digits round-trip every double
-exactly) costs about 1 µs a number, 20 µs a step for the CDPR recorder: as much as a fifth of a
+Each double is written as the shortest text that reads back to the same double (Python's
+``repr``: ``0.003``, not ``0.0030000000000000001``), so a file is exact and readable. Formatting
+costs about 1 µs a number, 20 µs a step for the CDPR recorder: as much as a fifth of a
 co-simulation step. :class:`CsvWriterProcess` takes rows as raw doubles, sends them in chunks
 through a pipe to a child process (``python -m orchestrator.core.csv_writer``) that formats and
 writes them, so that on a machine with a second core the formatting runs beside the
@@ -21,9 +22,12 @@ from pathlib import Path
 _HEADER = struct.Struct("<Q")
 
 
-def row_format(n_columns: int) -> str:
-    """The format of one row of ``n_columns`` doubles."""
-    return ",".join(["%.17g"] * n_columns) + "\n"
+def format_rows(values, n_columns: int) -> str:
+    """Rows of ``n_columns`` doubles (``values`` row after row) as CSV text, each row ending in
+    a line feed, each double as the shortest text that reads back to it (``repr``)."""
+    texts = list(map(repr, values))
+    return "".join(",".join(texts[k:k + n_columns]) + "\n"
+                   for k in range(0, len(texts) - n_columns + 1, n_columns))
 
 
 class CsvWriterProcess:
@@ -92,7 +96,7 @@ def _read_exactly(stream, n: int) -> bytes:
 def main(argv=None) -> int:
     """The child: read chunks from standard input until it ends, write them formatted."""
     path, n_columns = (argv or sys.argv[1:])
-    fmt = row_format(int(n_columns))
+    n_columns = int(n_columns)
     stdin = sys.stdin.buffer
     with open(Path(path), "w", newline="") as out:
         while head := _read_exactly(stdin, _HEADER.size):
@@ -102,8 +106,7 @@ def main(argv=None) -> int:
                 continue
             values = array.array("d")
             values.frombytes(_read_exactly(stdin, 8 * n))
-            rows = len(values) // int(n_columns)
-            out.write((fmt * rows) % tuple(values))
+            out.write(format_rows(values, n_columns))
             out.flush()
     return 0
 

@@ -43,10 +43,12 @@ def _design_problems(poses, setup: ExperimentSetup, s: CalibrationSettings, nois
 
 
 def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
-              seed_offset: int = 0) -> Calibration:
+              seed_offset: int = 0, progress=None) -> Calibration:
     """Run the calibration experiment on the scenario's plant and identify its parameters.
 
     The noise is seeded by (``settings.seed``, ``seed_offset``): a study passes the sample.
+    ``progress`` (a :class:`~orchestrator.core.progress.TaskProgress` of one task per pose, or
+    None) is told of each pose held and of the identification.
 
     Raises
     ------
@@ -63,12 +65,20 @@ def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
     if problems:
         raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
     commands = [pose_command(x, setup.nominal, settings.min_tension, 1e3) for x in poses]
-    holds = [hold_pose(setup, c, settings) for c in commands]
+    holds = []
+    if progress is not None:
+        progress.expect(len(commands))
+    for k, command in enumerate(commands, start=1):
+        holds.append(hold_pose(setup, command, settings))
+        if progress is not None:
+            progress.advance(f"pose {k} held")
     problems = hold_problems(holds, settings)
     if problems:
         raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
     rng = np.random.default_rng([settings.seed, seed_offset])
     measured = with_noise([h.measurement for h in holds], noise, rng)
+    if progress is not None:
+        progress.note("identifying b, r, q0, ES and m")
     return Calibration(settings, setup, tuple(poses), measured,
                        identify(measured, setup.nominal, noise))
 

@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import socket
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -84,11 +85,49 @@ def _row_of(task: Task, run: Run) -> SampleRow:
                      time_reached_s=outcome.time)
 
 
-def run_sample(task: Task, blobs: dict) -> SampleRow:
+class _TaggedFmuMessages(logging.Handler):
+    """The FMUs' messages during one sample, on standard error, each tagged with the scenario
+    and the sample it came from (or none, when the user did not ask for them)."""
+
+    def __init__(self, task: Task, shown: bool):
+        super().__init__(logging.DEBUG if shown else logging.CRITICAL + 1)
+        self.tag = f"{task.scenario} sample {task.sample}"
+
+    def emit(self, record: logging.LogRecord) -> None:  # the message names its FMU instance
+        print(f"{self.tag}: {record.getMessage()}", file=sys.stderr, flush=True)
+
+    @contextlib.contextmanager
+    def installed(self):
+        fmu_log = logging.getLogger("orchestrator.fmu")
+        before = fmu_log.propagate, fmu_log.level
+        fmu_log.addHandler(self)
+        fmu_log.propagate = False  # never the bare message through the root logger
+        fmu_log.setLevel(logging.DEBUG)
+        try:
+            yield
+        finally:
+            fmu_log.removeHandler(self)
+            fmu_log.propagate, fmu_log.level = before[0], before[1]
+
+
+def run_sample(task: Task, blobs: dict, fmu_messages: bool = False) -> SampleRow:
     """Run one sample (a complete co-simulation, in memory) and return its row; never raises.
 
     ``blobs``: sha256 -> FMU bytes. With ``task.results_csv`` the series is written there too.
+    ``fmu_messages``: print the FMUs' messages (warnings and worse, or all with ``--verbose``),
+    each tagged with the scenario and sample; otherwise they are kept quiet, as ``run`` keeps
+    them (a failed sample's reason is in its row all the same).
     """
+    with _TaggedFmuMessages(task, fmu_messages).installed():
+        return _run_sample(task, blobs)
+
+
+def fmu_messages_wanted() -> bool:
+    """Whether this (client) process shows FMU messages: the command line's ``--verbose``."""
+    return logging.getLogger("orchestrator.fmu").isEnabledFor(logging.WARNING)
+
+
+def _run_sample(task: Task, blobs: dict) -> SampleRow:
     started = time.perf_counter()
     try:
         fmus = {role: local_fmu(ref, blobs[ref.digest]) for role, ref in task.fmus.items()}
@@ -300,7 +339,8 @@ def _run_tasks(plan: Plan, todo: list, engine, sink: _Progress) -> bool:
                 for t in todo:
                     needed = {ref.digest: blobs[ref.digest] for ref in t.fmus.values()}
                     key = f"cdpr-sample-{plan.fingerprint[:10]}-{t.scenario}-{t.sample}-{time.time_ns()}"
-                    futures[open_engine.submit(run_sample, t, needed, key=key)] = t
+                    futures[open_engine.submit(run_sample, t, needed, fmu_messages_wanted(),
+                                               key=key)] = t
                 open_engine.gather_as_completed(futures, sink)
     except KeyboardInterrupt:
         return True

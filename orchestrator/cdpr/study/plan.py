@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..runner import resolve_fmus, variables_of
-from ..scenario import check_reference_model, fmu_parameters
+from ..scenario import GAIN_VARIABLES, check_reference_model, fmu_parameters
 from ..schema import (Problems, Scenario, ScenarioError, Study, StudyError, parse_scenario,
                       read_toml)
 from .rows import TAIL_COLUMNS
@@ -77,6 +77,9 @@ class Plan:
         sha256 -> FMU path, every FMU the study needs.
     scenarios : dict
         Scenario name -> file.
+    units : dict
+        Column of a varied parameter -> the unit its FMU declares for it ("" where it declares
+        none), for the figures' axes.
     """
 
     tasks: list
@@ -85,6 +88,7 @@ class Plan:
     parts: dict
     files: dict
     scenarios: dict
+    units: dict = None
 
 
 @dataclass(frozen=True)
@@ -168,6 +172,17 @@ def _nominals(study: Study, base: _Base) -> dict:
     return out
 
 
+def _unit(v, base: _Base) -> str:
+    """The unit the FMU declares for the varied parameter ``v`` (for a [controller] gain, the
+    PID's first gain of that name); "" where it declares none."""
+    inst, name = (("pid", f"{GAIN_VARIABLES[v.name]}[1]") if v.target == "controller"
+                  and v.name in GAIN_VARIABLES else (v.target, v.name))
+    var = base.variables.get(inst, {}).get(name)
+    if var is None:
+        return ""
+    return var.unit or getattr(var.declaredType, "unit", None) or ""
+
+
 def _with_values(data: dict, values: dict) -> dict:
     """The scenario table with the drawn values: [controller] keys, [parameters.<instance>]."""
     out = {k: (dict(t) if isinstance(t, dict) else t) for k, t in data.items()}
@@ -239,5 +254,6 @@ def plan_study(study: Study, fmu_dir, measures=(), results_dir=None) -> Plan:
     return Plan(tasks=[t for ts in zip(*by_scenario.values()) for t in ts],
                 columns=["sample", "scenario", *(v.column for v in study.vary), *TAIL_COLUMNS],
                 fingerprint=canonical_digest(parts), parts=parts, files=files,
-                scenarios={name: b.path for name, b in bases.items()})
+                scenarios={name: b.path for name, b in bases.items()},
+                units={v.column: _unit(v, next(iter(bases.values()))) for v in study.vary})
 

@@ -67,8 +67,9 @@ def plot_box(by_strategy: dict, path, title: str) -> None:
     plt.close(fig)
 
 
-def plot_against(column: str, points: dict, path) -> None:
-    """RMS ||delta p|| against the drawn value of one parameter, one series per strategy."""
+def plot_against(column: str, points: dict, path, unit: str = "") -> None:
+    """RMS ||delta p|| against the drawn value of one parameter, one series per strategy;
+    ``unit`` is the unit its FMU declares (the axis says "no unit declared" without one)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -77,7 +78,7 @@ def plot_against(column: str, points: dict, path) -> None:
         if x:
             ax.plot(x, y, "o", ms=3, label=name)
     ax.set_yscale("log")
-    ax.set_xlabel(f"{column} (SI units)")
+    ax.set_xlabel(f"{column} [{unit}]" if unit else f"{column} (no unit declared)")
     ax.set_ylabel("RMS ‖δp‖ [mm]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
@@ -109,8 +110,9 @@ def _study_entry(study, plan, n_missing: int, workers, scheduler) -> dict:
             "complete": n_missing == 0, "workers": workers, "scheduler": scheduler or "LocalCluster"}
 
 
-def plot_study(study, by_name: dict, out_dir: Path, n_missing: int) -> None:
-    """box_rms.png, and rms_vs_<parameter>.png for every varied parameter with values."""
+def plot_study(study, by_name: dict, out_dir: Path, n_missing: int, units=None) -> None:
+    """box_rms.png, and rms_vs_<parameter>.png for every varied parameter with values, its
+    axis in the unit of ``units`` (column -> unit)."""
     rms = {n: [v for v in (r.metric("rms_norm_mm") for r in rows) if v is not None]
            for n, rows in by_name.items()}
     if not any(rms.values()):
@@ -126,7 +128,8 @@ def plot_study(study, by_name: dict, out_dir: Path, n_missing: int) -> None:
             pairs = [(x, y) for x, y in pairs if x is not None and y is not None]
             points[n] = ([x for x, _ in pairs], [y for _, y in pairs])
         if any(p[0] for p in points.values()):
-            plot_against(v.column, points, out_dir / f"rms_vs_{_safe(v.column)}.png")
+            plot_against(v.column, points, out_dir / f"rms_vs_{_safe(v.column)}.png",
+                         (units or {}).get(v.column, ""))
 
 
 def write_report(study, plan, rows: dict, out_dir, wall_time_s: float, workers=None,
@@ -156,5 +159,5 @@ def write_report(study, plan, rows: dict, out_dir, wall_time_s: float, workers=N
                "failures": failures[:50], "wall_time_s": wall_time_s, "timings_s": timings or {}}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_table(summary, out_dir / "table.md")
-    plot_study(study, by_name, out_dir, n_missing)
+    plot_study(study, by_name, out_dir, n_missing, plan.units)
     return summary

@@ -45,7 +45,7 @@ import numpy as np
 from ...core.errors import CosimError
 from ...core.execution import step_count
 from ..schema import Scenario, Study, Vary
-from .engine import Engine, engine_context, run_sample
+from .engine import Engine, engine_context, fmu_messages_wanted, run_sample
 from .plan import Plan, plan_study
 from .rows import SampleRow
 
@@ -346,7 +346,8 @@ class Tuner:
         for i, gains in enumerate(list_of_gains):
             t = self.task(gains, len(self.evaluations) + i)
             key = f"cdpr-tune-{self.scenario.name}-{t.sample}-{time.time_ns()}"
-            futures[self.engine.submit(run_sample, t, blobs, key=key)] = (i, t)
+            futures[self.engine.submit(run_sample, t, blobs, fmu_messages_wanted(),
+                                       key=key)] = (i, t)
         rows = [None] * len(futures)
 
         def on_result(tag, value):
