@@ -160,6 +160,8 @@ def problems_of(command: str) -> list[str]:
         return []
     words = [t for t in tokens if not t.startswith("-") and t.strip("[]")]
     sub = next((w for w in words if not w.startswith("[")), None)
+    if sub is None and all(t in _GLOBAL for t in tokens):  # cdpr-cosim --version
+        return []
     if sub not in _SUBPARSERS:
         return [f"unknown subcommand {sub!r}"]
     known = _GLOBAL | set(_SUBPARSERS[sub]._option_string_actions)
@@ -181,6 +183,8 @@ def test_the_command_checker_finds_what_is_wrong():
     assert problems_of("cdpr-cosim check --list-rules") == []
     assert problems_of("cdpr-cosim") == [] and problems_of("cdpr-cosim export") == []
     assert problems_of("cdpr-cosim chek x.fmu") == ["unknown subcommand 'chek'"]
+    assert problems_of("cdpr-cosim --version") == []
+    assert problems_of("cdpr-cosim --versio") == ["unknown subcommand None"]
     assert problems_of("cdpr-cosim run S.toml --out DIR [--fast]") == ["run: unknown option --fast"]
     assert problems_of("cdpr-cosim reproduce --out results") == []
     assert problems_of("cdpr-cosim tune s.toml --out d --cost mse") != []  # not a choice

@@ -202,3 +202,48 @@ def test_a_samples_fmu_messages_are_tagged_or_kept_quiet(fmu_dir, tmp_path, capf
     err = capfd.readouterr().err.splitlines()
     assert err and all(line.startswith("rigid sample 0: ") for line in err), err
     assert any("cable 1 is slack" in line for line in err)
+
+
+# --- docs that match ------------------------------------------------------------------------------
+def test_fmus_readme_lists_every_fmu_the_build_makes():
+    from components.build import FMUS
+    text = (REPO / "fmus/README.md").read_text()
+    assert [name for name in FMUS if f"`{name}.fmu`" not in text] == []
+
+
+def test_the_export_warning_points_at_the_page_that_explains_it(fmu_dir, tmp_path, capsys):
+    import re
+    assert main(["export", str(REPO / "scenarios/paper/elasto_static.toml"), "--out",
+                 str(tmp_path / "x"), "--fmus", str(fmu_dir)]) == 0
+    warning = capsys.readouterr().err
+    page, section = re.search(r"see (docs/[\w-]+\.md), '([^']+)'", warning).groups()
+    text = (REPO / page).read_text()
+    assert f"## {section}\n" in text
+    body = text.split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
+    assert "one-step delay" in body and "Jacobi" in body
+
+
+def test_command_line_page_shows_every_option_of_every_subcommand():
+    """Each option the parser defines for a subcommand appears in docs/command-line.md's
+    synopsis line(s) of that subcommand."""
+    from orchestrator.cdpr.cli import build_parser
+    text = (REPO / "docs/command-line.md").read_text()
+    synopsis = text.split("```", 2)[1]
+    blocks, current = {}, None
+    for line in synopsis.splitlines():
+        if line.startswith("cdpr-cosim "):
+            current = line.split()[1]
+            blocks[current] = blocks.get(current, "") + line
+        elif current and line.startswith(" ") and not line.strip().startswith("#"):
+            blocks[current] += line
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    missing = []
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            for opt in action.option_strings:
+                if opt.startswith("--") and opt != "--help" and opt not in blocks.get(name, ""):
+                    missing.append(f"{name} {opt}")
+    assert missing == []
+    for opt in ("--version", "--traceback", "--verbose"):
+        assert opt in text

@@ -62,7 +62,8 @@ def _export(args) -> int:
         print(f"warning: {args.scenario} uses {scenario.simulation.algorithm} coupling; "
               "OMSimulator resolves the PID's feedthrough in dependency order, as ours does, but "
               "libcosim, fmpy's SSP runner and the FMU container run the exported system with "
-              "Jacobi coupling, which adds a one-step delay (see the README)", file=sys.stderr)
+              "Jacobi coupling, which adds a one-step delay (see docs/other-tools.md, "
+              "'Exporting a scenario')", file=sys.stderr)
     return 0
 
 
