@@ -23,3 +23,11 @@ def test_every_scenario_folder_is_package_data():
     patterns = set(_setuptools()["package-data"]["orchestrator.scenarios"])
     folders = {p.parent.name for p in (REPO / "scenarios").rglob("*.toml")}
     assert {f"{f}/*.toml" for f in folders} - patterns == set(), "scenario folders not shipped"
+
+
+def test_the_robot_files_are_package_data():
+    setuptools = _setuptools()
+    assert setuptools["package-dir"]["orchestrator.robots"] == "robots"
+    assert "orchestrator.robots" in setuptools["packages"]
+    assert any((REPO / "robots").glob("*.toml"))
+    assert setuptools["package-data"]["orchestrator.robots"] == ["*.toml"]
