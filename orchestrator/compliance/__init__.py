@@ -35,14 +35,20 @@ _FMPY_RULES = (
      "fmi2.derivatives"),
     (re.compile(r"InitialUnknowns"), "fmi2.initial-unknowns"),
 )
-_OWN = {rule_id for rule_id, _fn in MODEL_RULES + ARCHIVE_RULES}
+_OWN = {rule_id for rule_id, _fn in MODEL_RULES + ARCHIVE_RULES} | {"fmi2.zip-paths"}
 
 
 def _fmpy_findings(path: Path, label: str) -> list[Finding]:
     """fmpy's ``validate_fmu`` messages that no static rule covers, as findings."""
     from fmpy.validation import validate_fmu
     out = []
-    for message in validate_fmu(str(path)):
+    try:
+        messages = validate_fmu(str(path))
+    except Exception as exc:  # an archive too broken for fmpy: say so, check the rest
+        r = RULES["fmpy.validation"]
+        return [Finding(label, r.severity, r.id, r.section,
+                        f"fmpy: could not validate ({type(exc).__name__}: {exc})")]
+    for message in messages:
         rule_id = next((r for pattern, r in _FMPY_RULES if pattern.search(message)),
                        "fmpy.validation")
         if rule_id in _OWN:
@@ -65,14 +71,23 @@ def _run(rules, md, label) -> list[Finding]:
     return out
 
 
+def _entry_findings(problems, rule_id: str, label: str) -> list[Finding]:
+    """One finding of ``rule_id`` per archive entry problem (see :mod:`orchestrator.core.archive`)."""
+    r = RULES[rule_id]
+    return [Finding(label, r.severity, r.id, r.section, f"archive {p}") for p in problems]
+
+
 def check_fmu(path) -> list[Finding]:
     """Every finding of one FMU: errors, warnings and recommendations.
 
     Parameters
     ----------
     path : path-like
-        The ``.fmu`` file. A missing file, a folder, a non-ZIP file or an unreadable model
-        description gives one ``fmi2.archive`` error, never an exception.
+        The ``.fmu`` file. A missing file, a folder, a non-ZIP or truncated file or an
+        unreadable model description gives one ``fmi2.archive`` error, never an exception;
+        each archive entry that must not be extracted (an absolute path, ``..``, a symbolic
+        link, ...) one ``fmi2.zip-paths`` error, each entry that cannot be read back one
+        ``fmi2.archive-integrity`` error.
 
     Returns
     -------
@@ -85,13 +100,16 @@ def check_fmu(path) -> list[Finding]:
     try:
         md = open_fmu(path)
     except ArchiveError as exc:
-        return [Finding(label, ERROR, archive.id, archive.section, f"{label}: {exc}")]
+        return [Finding(label, ERROR, archive.id, archive.section, f"{label}: {exc}"),
+                *_entry_findings(exc.unsafe, "fmi2.zip-paths", label)]
+    entries = (_entry_findings(md.unsafe, "fmi2.zip-paths", label)
+               + _entry_findings(md.damaged, "fmi2.archive-integrity", label))
     version = md.root.get("fmiVersion")
     if md.root.tag != "fmiModelDescription" or version != "2.0":
         r = RULES["fmi2.version"]
         return [Finding(label, ERROR, r.id, r.section,
-                        f"fmiVersion=\"{version}\": not an FMI 2.0 model description")]
-    findings = _fmpy_findings(path, label)
+                        f"fmiVersion=\"{version}\": not an FMI 2.0 model description"), *entries]
+    findings = entries + _fmpy_findings(path, label)
     schema_valid = not any(f.rule == "fmi2.schema" for f in findings)
     try:
         parse_model(md)

@@ -149,6 +149,11 @@ def _loadable(fmu: Path):
     """(model description, None) when the FMU can be run here, else (None, reason)."""
     import fmpy
     from fmpy import read_model_description
+    from ..core.archive import ArchiveRefused, verify
+    try:
+        verify(fmu)  # nothing is extracted from an archive that holds an unsafe entry
+    except ArchiveRefused as exc:
+        return None, f"not extracted: {exc.detail}"
     try:
         md = read_model_description(str(fmu), validate=False)
     except Exception as exc:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 from lxml import etree
 
+from ..core.archive import READ_ERRORS, EntryProblem, damaged_entries, unsafe_entries
+
 #: Element names of the type of a ScalarVariable (FMI 2.0 §2.2.7).
 TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 #: Base data type of each type: value references are unique per base type (FMI 2.0 §2.2.7).
@@ -20,7 +22,17 @@ BASE_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer",
 
 
 class ArchiveError(Exception):
-    """The file is not a readable FMU; the message says why."""
+    """The file is not a readable FMU; the message says why.
+
+    Attributes
+    ----------
+    unsafe : list of EntryProblem
+        The archive's unsafe entries, when it could be opened (see :mod:`orchestrator.core.archive`).
+    """
+
+    def __init__(self, message: str, unsafe=()):
+        super().__init__(message)
+        self.unsafe = list(unsafe)
 
 
 @dataclass
@@ -84,6 +96,10 @@ class Model:
     ----------
     members : list of str
         Names of the ZIP archive's members.
+    unsafe : list of EntryProblem
+        Members that must not be extracted (absolute, ``..``, symbolic link, ...).
+    damaged : list of EntryProblem
+        Members whose data cannot be read back.
     root : lxml element
         The ``fmiModelDescription`` element.
     interfaces : dict
@@ -100,6 +116,8 @@ class Model:
     outputs: list[Unknown] | None = None
     derivatives: list[Unknown] | None = None
     initial_unknowns: list[Unknown] | None = None
+    unsafe: list[EntryProblem] = field(default_factory=list)
+    damaged: list[EntryProblem] = field(default_factory=list)
 
     def read(self, member: str) -> bytes:
         """Bytes of one archive member."""
@@ -133,8 +151,8 @@ def open_fmu(path: Path) -> Model:
     Raises
     ------
     ArchiveError
-        The path is missing, a folder, not a ZIP archive, or has no well-formed
-        ``modelDescription.xml`` at its root.
+        The path is missing, a folder, not a ZIP archive, cannot be read, or has no
+        well-formed ``modelDescription.xml`` at its root.
     """
     if not path.exists():
         raise ArchiveError("file does not exist")
@@ -145,18 +163,23 @@ def open_fmu(path: Path) -> Model:
     try:
         with zipfile.ZipFile(path) as z:
             members = z.namelist()
+            unsafe = unsafe_entries(z.infolist())
             if "modelDescription.xml" not in members:
-                raise ArchiveError("the archive has no modelDescription.xml at its root")
-            xml = z.read("modelDescription.xml")
-    except (OSError, zipfile.BadZipFile, RuntimeError) as exc:
+                raise ArchiveError("the archive has no modelDescription.xml at its root", unsafe)
+            try:
+                xml = z.read("modelDescription.xml")
+            except READ_ERRORS as exc:
+                raise ArchiveError(f"modelDescription.xml cannot be read: {exc}", unsafe) from None
+            damaged = damaged_entries(z)
+    except READ_ERRORS as exc:
         raise ArchiveError(f"the archive cannot be read: {exc}") from None
     try:
         root = etree.fromstring(xml, etree.XMLParser(resolve_entities=False, no_network=True))
     except etree.XMLSyntaxError as exc:
-        raise ArchiveError(f"modelDescription.xml is not well-formed XML: {exc}") from None
+        raise ArchiveError(f"modelDescription.xml is not well-formed XML: {exc}", unsafe) from None
     interfaces = {tag: dict(root.find(tag).attrib) for tag in ("CoSimulation", "ModelExchange")
                   if root.find(tag) is not None}
-    return Model(path, members, root, interfaces)
+    return Model(path, members, root, interfaces, unsafe=unsafe, damaged=damaged)
 
 
 def parse_model(model: Model) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 from collections import defaultdict
 
+from ..core import archive as fmu_archive
 from . import binary
 from .findings import ERROR, RECOMMENDATION, WARNING, Rule
 from .model import Model, effective
@@ -58,8 +59,10 @@ declare("fmi2.schema", ERROR, "FMI 2.0 §2.2 (fmi2ModelDescription.xsd)",
         "modelDescription.xml is valid against the FMI 2.0 XML schema (fmpy)")
 declare("fmi2.variable-name", ERROR, "FMI 2.0 §2.2.9",
         "variable names follow the declared variableNamingConvention (fmpy)")
-declare("fmi2.zip-paths", ERROR, "FMI 2.0 §2.3",
-        "archive paths use '/' as separator (fmpy)")
+# The archive's entries: the rule's owner is orchestrator.core.archive (the master refuses
+# such an FMU with it too); fmpy's backslash message is the same rule's and is dropped.
+declare("fmi2.zip-paths", ERROR, fmu_archive.SECTION, fmu_archive.SUMMARY)
+declare("fmi2.archive-integrity", ERROR, fmu_archive.SECTION, fmu_archive.INTEGRITY_SUMMARY)
 declare("fmpy.validation", ERROR, "fmpy.validation",
         "anything else fmpy's validate_fmu reports (kept only when no other error explains it)")
 
@@ -596,8 +599,8 @@ def _elf_symbols(md: Model):
     read here (ELF for linux32/64, PE for win32/64)."""
     for tag, _mi, platform, member, _files in _binaries(md):
         fmt = binary.PLATFORMS[platform][1]
-        if member is None or fmt is None:
-            continue
+        if member is None or fmt is None or member in {d.entry for d in md.damaged}:
+            continue  # a damaged member is reported by fmi2.archive-integrity
         try:
             info = binary.read_library(md.read(member), fmt)
         except ValueError as exc:

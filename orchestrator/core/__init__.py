@@ -8,6 +8,7 @@ After libcosim's structure:
 - :mod:`.execution`: owns time, runs the algorithm and calls the observers;
 - :mod:`.observers`: observers, each declaring the variables it reads (a time series in
   memory, a CSV recorder, a progress bar);
+- :mod:`.archive`: what an FMU's archive may hold before it is extracted;
 - :mod:`.errors`: the exceptions.
 
 Nothing here imports :mod:`orchestrator.cdpr` or :mod:`components`.

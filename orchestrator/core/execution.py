@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 from fmpy import read_model_description
 
+from .archive import verify as verify_archive
 from .errors import CosimError, FmuError
 from .slave import FmuFile, SlaveAdapter
 from .system import System, check_system
@@ -135,8 +136,12 @@ class Execution:
         InterfaceError
             Listing every interface and connection mismatch.
         CosimError
-            If a model description cannot be read.
+            If a model description cannot be read, or an FMU's archive is refused
+            (:class:`~orchestrator.core.archive.ArchiveRefused`: unreadable, or an entry that
+            must not be extracted).
         """
+        for path in dict.fromkeys(map(str, self.system.fmus.values())):
+            verify_archive(path)
         if variables is None:
             variables = {}
             for inst, path in self.system.fmus.items():

@@ -23,6 +23,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy import calloc, free
 
 from ..fmi_status import status_label
+from .archive import verify as verify_archive
 from .errors import CosimError, FmuError
 
 logger = logging.getLogger(__name__)
@@ -74,12 +75,19 @@ class FmuFile:
     ----------
     path : path
         The ``.fmu`` file.
+
+    Raises
+    ------
+    ArchiveRefused
+        Before anything is extracted, if the archive cannot be read whole or holds an entry
+        that must not be extracted (:func:`orchestrator.core.archive.verify`).
     """
 
     def __init__(self, path):
         self.path = Path(path)
         if not self.path.is_file():
             raise CosimError(f"FMU file '{self.path}' does not exist")
+        verify_archive(self.path)
         try:
             self.model_description = read_model_description(str(self.path))
         except Exception as exc:  # fmpy raises assorted types for a broken archive
