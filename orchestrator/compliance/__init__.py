@@ -42,13 +42,7 @@ def _fmpy_findings(path: Path, label: str) -> list[Finding]:
     """fmpy's ``validate_fmu`` messages that no static rule covers, as findings."""
     from fmpy.validation import validate_fmu
     out = []
-    try:
-        messages = validate_fmu(str(path))
-    except Exception as exc:  # an archive too broken for fmpy: say so, check the rest
-        r = RULES["fmpy.validation"]
-        return [Finding(label, r.severity, r.id, r.section,
-                        f"fmpy: could not validate ({type(exc).__name__}: {exc})")]
-    for message in messages:
+    for message in validate_fmu(str(path)):
         rule_id = next((r for pattern, r in _FMPY_RULES if pattern.search(message)),
                        "fmpy.validation")
         if rule_id in _OWN:
