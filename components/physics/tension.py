@@ -423,8 +423,8 @@ def minimum_norm(W, w, t_min, t_max, *, reference_tension: float = DEFAULT_REFER
     max_iterations : int, optional
         Active-set iterations allowed; default 10 (N + m).
     """
-    n = linalg.shape(W)[1] if len(W) else 0
-    return nearest_bounded_tensions(W, w, t_min, t_max, [0.0] * n, max_iterations)
+    rows, w, lo, hi, _ = _problem(W, w, t_min, t_max)
+    return nearest_bounded_tensions(rows, w, lo, hi, [0.0] * len(lo), max_iterations)
 
 
 def nearest_bounded_tensions(W, w, t_min, t_max, target, max_iterations: int | None = None,
