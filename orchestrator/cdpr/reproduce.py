@@ -11,7 +11,6 @@ import json
 import logging
 import os
 import subprocess
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 from components.physics.params import DEFAULT_EXIT_POINTS
 
 from . import plotting
+from ..core.child import python_module
 from ..core.errors import CosimError
 from .results import Results
 from .runner import run_scenario
@@ -68,7 +68,7 @@ def ensure_fmus(fmu_dir) -> None:
     if fmus_up_to_date(fmu_dir):
         return
     logger.info("building the FMUs into %s (missing or built from other source)", fmu_dir)
-    proc = subprocess.run([sys.executable, "-m", "components.build", "--out", str(fmu_dir)],
+    proc = subprocess.run(python_module("components.build", "--out", fmu_dir),
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise CosimError(f"building the FMUs into '{fmu_dir}' failed: "

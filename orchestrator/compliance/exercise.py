@@ -13,11 +13,11 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
+from ..core.child import python_module
 from .exercise_rules import CHECKS, LOAD, NAMES, RULES
 from .findings import ERROR, SEVERITIES, Finding
 
@@ -51,13 +51,6 @@ def check_result(check: str, findings: list) -> CheckResult:
     return CheckResult(check, FAIL if failed else PASS, findings)
 
 
-def _worker_env() -> dict:
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[2])  # the folder holding orchestrator/
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    return env
-
-
 def _last_scenario(trace: str) -> tuple[str, list[str]]:
     label, lines = "", []
     for line in trace.splitlines():
@@ -88,10 +81,9 @@ class WorkerRun(NamedTuple):
 def _run_worker(cfg: dict, folder: str, timeout: float) -> WorkerRun:
     """Run the worker on ``cfg`` in a process group of its own, killed after ``timeout``."""
     Path(folder, "config.json").write_text(json.dumps(cfg))
-    cmd = [sys.executable, "-m", "orchestrator.compliance.exercise_worker",
-           str(Path(folder, "config.json"))]
+    cmd = python_module("orchestrator.compliance.exercise_worker", Path(folder, "config.json"))
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, env=_worker_env(), cwd=folder,
+                            stdin=subprocess.DEVNULL, cwd=folder,
                             start_new_session=True)
     hung = False
     try:

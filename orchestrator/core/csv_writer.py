@@ -17,6 +17,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .child import python_module
+
 #: The chunk header: the number of doubles that follow.
 _HEADER = struct.Struct("<Q")
 
@@ -45,7 +47,7 @@ class CsvWriterProcess:
         self.n_columns = n_columns
         self.chunk = array.array("d")
         self.chunk_values = chunk_rows * n_columns
-        self._child = subprocess.Popen([sys.executable, "-m", __name__, str(path), str(n_columns)],
+        self._child = subprocess.Popen(python_module(__name__, path, n_columns),
                                        stdin=subprocess.PIPE, stderr=subprocess.PIPE)
         self._send_text(header)
 
