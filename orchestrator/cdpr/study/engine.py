@@ -3,7 +3,7 @@
 The client (this process) reads the study and the scenarios, draws the samples, checks them
 against the FMUs' model descriptions (:mod:`.plan`) and sends each worker the FMUs once, as
 bytes (``Client.scatter(..., broadcast=True)``). A worker writes each FMU once into a cache
-folder named by its SHA-256 (``<tmp>/cdpr-cosim-fmu-cache-<uid>/<sha256>/<file>``), so a
+folder named by its SHA-256 (:func:`fmu_cache_dir`: private to the user), so a
 cluster needs no shared file system, only this package installed. A sample runs in memory
 and returns its metrics; its series is written only with ``keep_results``. Each finished
 sample is appended to ``DIR/samples.csv`` at once (:mod:`.rows`); a rerun of the same study
@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import socket
+import stat
 import tempfile
 import time
 from pathlib import Path
@@ -28,7 +29,6 @@ from ..runner import Run, run_in_memory
 from ..schema import Study, StudyError
 from .plan import FmuRef, Plan, Task, plan_study
 from .rows import FINAL, METRICS, SampleLog, SampleRow, read_rows
-from .samples import file_digest
 
 logger = logging.getLogger(__name__)
 
@@ -40,35 +40,87 @@ class StudyInterrupted(CosimError):
 
 
 # --- the worker side ---------------------------------------------------------------------------
-_LOCAL_FMUS: dict = {}
-
-
 def fmu_cache_dir() -> Path:
-    """This machine's cache of FMUs by content hash (one per user)."""
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    return Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
+    """This user's private cache of FMUs by content hash, created when missing.
 
-
-def local_fmu(ref: FmuRef, blob: bytes) -> str:
-    """Path of the FMU ``ref`` on this machine, written once from ``blob``.
+    ``$XDG_CACHE_HOME/cdpr-cosim/fmus`` (``~/.cache/cdpr-cosim/fmus`` by default); where the
+    home folder cannot be written, ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folder is created
+    with mode 0700; one that exists is used only when it is a real folder (not a link) owned by
+    this user that no one else may enter.
 
     Raises
     ------
     CosimError
-        If the bytes do not have the digest they were sent with.
+        If the folder is not private, naming its owner and mode.
     """
-    path = _LOCAL_FMUS.get(ref)
-    if path is not None and os.path.isfile(path):
-        return path
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folder = Path(base) / "cdpr-cosim" / "fmus"
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+    except OSError:  # no writable home (a service account): the temporary folder
+        uid = os.getuid() if hasattr(os, "getuid") else "user"
+        folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
+    try:
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    _check_private(folder)
+    return folder
+
+
+def _check_private(folder: Path) -> None:
+    info = os.lstat(folder)
+    if os.name == "nt":  # no POSIX owner and mode to check
+        return
+    problems = []
+    if not stat.S_ISDIR(info.st_mode):
+        problems.append("it is not a folder (a symbolic link or a file)")
+    if info.st_uid != os.getuid():
+        problems.append(f"it is owned by uid {info.st_uid}, not by you (uid {os.getuid()})")
+    if stat.S_IMODE(info.st_mode) & 0o077:
+        problems.append(f"mode {stat.S_IMODE(info.st_mode):o} lets others in")
+    if problems:
+        raise CosimError(f"FMU cache folder '{folder}' is not private: {'; '.join(problems)}; "
+                         "it must be a folder of yours with mode 700: remove it, or set "
+                         "XDG_CACHE_HOME to a folder of your own")
+
+
+def _read_checked(path: Path, digest: str) -> bool:
+    """Whether the file at ``path`` (opened once, no link followed) has SHA-256 ``digest``."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
+        return False
+    with os.fdopen(fd, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest() == digest
+
+
+def local_fmu(ref: FmuRef, blob: bytes) -> str:
+    """Path of the FMU ``ref`` in this user's cache (:func:`fmu_cache_dir`), written from
+    ``blob`` when missing.
+
+    The file's bytes are hashed at every call (each sample): a file that changed since it was
+    written is logged and written again from ``blob``, never used.
+
+    Raises
+    ------
+    CosimError
+        If the bytes do not have the digest they were sent with, or the cache is not private.
+    """
+    if hashlib.sha256(blob).hexdigest() != ref.digest:
+        raise CosimError(f"FMU '{ref.filename}' arrived damaged (SHA-256 is not {ref.digest})")
     target = fmu_cache_dir() / ref.digest / ref.filename
-    if not target.is_file() or file_digest(target) != ref.digest:
-        if hashlib.sha256(blob).hexdigest() != ref.digest:
-            raise CosimError(f"FMU '{ref.filename}' arrived damaged (SHA-256 is not {ref.digest})")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{ref.filename}.{os.getpid()}.tmp")
-        tmp.write_bytes(blob)
-        os.replace(tmp, target)  # atomic: another worker on this machine may write it too
-    _LOCAL_FMUS[ref] = str(target)
+    if _read_checked(target, ref.digest):
+        return str(target)
+    if target.exists() or target.is_symlink():
+        logger.warning("FMU cache file '%s' changed since it was written (its SHA-256 is not "
+                       "%s): writing it again", target, ref.digest)
+    target.parent.mkdir(mode=0o700, exist_ok=True)
+    tmp = target.with_name(f".{ref.filename}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "wb") as f:
+        f.write(blob)
+    os.replace(tmp, target)  # atomic: another worker on this machine may write it too
     return str(target)
 
 
