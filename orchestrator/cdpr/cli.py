@@ -26,11 +26,12 @@ def _run(args) -> int:
     from .runner import run_scenario
     from .schema import load_scenario
     scenario = load_scenario(args.scenario)
-    summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet)
+    summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet,
+                           overwrite=args.overwrite)
     metrics = summary.get("metrics", {})
     if summary["status"] != "completed":
         kept = (f"{summary['rows_recorded']} rows kept in {summary['results_csv']}"
-                if summary["rows_recorded"] else "no rows were recorded")
+                if summary["rows_recorded"] else "no rows were kept")
         print(f"error: run stopped: {summary['error']['message']} ({kept})", file=sys.stderr)
         return 1
     print(f"{scenario.name}: RMS |dp| = {metrics.get('rms_norm_mm', float('nan')):.3f} mm, "
@@ -103,6 +104,13 @@ def _scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+    _overwrite_argument(p)
+
+
+def _overwrite_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="use an output folder that holds another command's results or other "
+                        "files: empty it first")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -204,15 +212,15 @@ def main(argv=None) -> int:
             raise
         for line in str(exc).splitlines() or [""]:  # a file with several problems: one line each
             print(f"error: {line}", file=sys.stderr)
-        return 1
+        return getattr(exc, "exit_code", 1)
     except OSError as exc:  # a file or folder the user named cannot be used
         if args.traceback:
             raise
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # an Interrupted says what was kept
+        print(f"error: {exc or 'interrupted'}", file=sys.stderr)
         return 130
     except Exception as exc:  # a bug: still one line, with the way to see more
         if args.traceback:

@@ -11,9 +11,10 @@ from pathlib import Path
 from fmpy import read_model_description
 
 from ..core.algorithms import ALGORITHMS
-from ..core.errors import CosimError
+from ..core.errors import CosimError, Interrupted
 from ..core.execution import Execution, Outcome
 from ..core.observers import CsvRecorder, ProgressObserver, TimeSeriesObserver
+from .outputs import claim_output
 from .results import Results, error_metrics
 from .roles import cdpr_system
 from .scenario import fmu_parameters, recorded_variables
@@ -130,36 +131,67 @@ def execute(execution: Execution) -> Run:
     return Run(outcome, Results(execution.observers[0].series()), execution.system.fmus)
 
 
-def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = True) -> dict:
+def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = True,
+                 overwrite: bool = False) -> dict:
     """Run a scenario; write ``results.csv`` and ``summary.json`` into ``out_dir``.
 
-    A run that fails part-way keeps the rows recorded so far, and its summary says where and
-    why it stopped.
+    ``out_dir`` is claimed for ``run`` (:func:`~.outputs.claim_output`, with ``overwrite``)
+    once the scenario and its FMUs are checked. A run that fails part-way keeps the rows
+    recorded so far, and its summary says where and why it stopped; ``rows_recorded`` counts
+    the rows in results.csv as written.
 
     Returns
     -------
     dict
         The summary that was written.
+
+    Raises
+    ------
+    Interrupted
+        On Ctrl-C, once the summary (status ``interrupted``) is written.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "results.csv"
     execution = prepare(scenario, fmu_dir, csv_path, progress, in_memory=True)
+    claim_output(out_dir, "run", overwrite, inputs=[scenario.source, *execution.system.fmus.values()])
     for stale in (csv_path, out_dir / "summary.json"):  # never report an earlier run's rows
         stale.unlink(missing_ok=True)
-    run = execute(execution)
+    try:
+        run = execute(execution)
+    except Interrupted as exc:
+        run = Run(exc.outcome, Results(execution.observers[0].series()), execution.system.fmus)
+        summary = _write_summary(scenario, run, out_dir, csv_path)
+        stop = Interrupted(f"run interrupted at t = {run.outcome.time:.6g} s: "
+                           f"{summary['rows_recorded']} rows kept in {csv_path}; wrote "
+                           f"{out_dir / 'summary.json'} (status interrupted)")
+        stop.outcome = run.outcome
+        raise stop from None
+    return _write_summary(scenario, run, out_dir, csv_path)
+
+
+def _rows_in(csv_path: Path) -> int:
+    """Data rows (whole lines after the header) in a CSV file; 0 when there is no file."""
+    try:
+        with open(csv_path, "rb") as f:
+            lines = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b""))
+    except FileNotFoundError:
+        return 0
+    return max(0, lines - 1)
+
+
+def _write_summary(scenario: Scenario, run: Run, out_dir: Path, csv_path: Path) -> dict:
     c, sim = scenario.controller, scenario.simulation
-    summary = {"scenario": scenario.name, "source": scenario.source,
+    summary = {"command": "run", "scenario": scenario.name, "source": scenario.source,
                "reference_model": c.reference_model,
                "gains": {"kp": c.kp, "ki": c.ki, "kd": c.kd},
                "winch_feedforward": c.winch_feedforward,
                "estimator": None if scenario.estimator is None else scenario.estimator.settings,
                "sensing": dataclasses.asdict(scenario.sensing), "algorithm": sim.algorithm,
                "step_size_s": sim.step_size, "stop_time_s": sim.stop_time,
-               "fmus": run.fmus, "results_csv": str(csv_path), "rows_recorded": len(run.series)}
+               "fmus": run.fmus, "results_csv": str(csv_path), "rows_recorded": _rows_in(csv_path)}
     summary.update(run.outcome.as_dict())
     metrics = run.metrics()
-    if metrics is not None:
+    if metrics is not None and run.outcome.status != "interrupted":
         summary["metrics"] = metrics
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

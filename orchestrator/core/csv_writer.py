@@ -7,11 +7,16 @@ through a pipe to a child process (``python -m orchestrator.core.csv_writer``) t
 writes them, so that on a machine with a second core the formatting runs beside the
 co-simulation instead of inside it. The file is the same, byte for byte, as formatting the rows
 in place. Rows sent are written even when the run fails or the parent dies: the child writes
-until its input ends.
+until its input ends. The child runs in a session of its own and ignores SIGINT, so that Ctrl-C
+on a terminal stops the run (which then closes the pipe) and not the writer. A child that
+cannot write (a full disk, its process killed) makes the next :meth:`~CsvWriterProcess.write`,
+:meth:`~CsvWriterProcess.flush` or :meth:`~CsvWriterProcess.close` raise :class:`OSError`
+with the child's reason.
 """
 from __future__ import annotations
 
 import array
+import signal
 import struct
 import subprocess
 import sys
@@ -48,12 +53,26 @@ class CsvWriterProcess:
         self.chunk = array.array("d")
         self.chunk_values = chunk_rows * n_columns
         self._child = subprocess.Popen(python_module(__name__, path, n_columns),
-                                       stdin=subprocess.PIPE, stderr=subprocess.PIPE)
-        self._send_text(header)
+                                       stdin=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       start_new_session=True)
+        self._send(_HEADER.pack(len(header.encode()) | (1 << 63)) + header.encode())
 
-    def _send_text(self, text: str) -> None:
-        data = text.encode()
-        self._child.stdin.write(_HEADER.pack(len(data) | (1 << 63)) + data)
+    def _send(self, data: bytes, flush: bool = False) -> None:
+        try:
+            self._child.stdin.write(data)
+            if flush:
+                self._child.stdin.flush()
+        except BrokenPipeError:  # the child has stopped: its reason
+            raise self._failure() from None
+
+    def _failure(self) -> OSError:
+        errors = self._child.stderr.read().decode().strip()
+        code = self._child.wait()
+        if errors:
+            last = errors.splitlines()[-1]
+        else:
+            last = f"killed by signal {-code}" if code < 0 else f"it exited with status {code}"
+        return OSError(f"the CSV writer stopped: {last}")
 
     def write(self, values) -> None:
         """One row (a sequence of ``n_columns`` floats)."""
@@ -64,8 +83,7 @@ class CsvWriterProcess:
     def flush(self) -> None:
         """Send the rows held so far."""
         if self.chunk:
-            self._child.stdin.write(_HEADER.pack(len(self.chunk)) + self.chunk.tobytes())
-            self._child.stdin.flush()
+            self._send(_HEADER.pack(len(self.chunk)) + self.chunk.tobytes(), flush=True)
             self.chunk = array.array("d")
 
     def close(self) -> None:
@@ -78,12 +96,14 @@ class CsvWriterProcess:
         """
         try:
             self.flush()
-            self._child.stdin.close()
-        except BrokenPipeError:
-            pass  # the child failed: its message follows
-        errors = self._child.stderr.read().decode().strip()
-        if self._child.wait() != 0:
-            raise OSError(errors or f"the CSV writer exited with {self._child.returncode}")
+        finally:
+            try:
+                self._child.stdin.close()
+            except BrokenPipeError:
+                pass  # the child failed: its message follows
+        failure = self._failure()
+        if self._child.returncode != 0:
+            raise failure
 
 
 def _read_exactly(stream, n: int) -> bytes:
@@ -92,11 +112,21 @@ def _read_exactly(stream, n: int) -> bytes:
 
 
 def main(argv=None) -> int:
-    """The child: read chunks from standard input until it ends, write them formatted."""
+    """The child: read chunks from standard input until it ends, write them formatted; a file
+    that cannot be written is one line on standard error and exit status 1."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the input ends
     path, n_columns = (argv or sys.argv[1:])
-    fmt = row_format(int(n_columns))
-    stdin = sys.stdin.buffer
-    with open(Path(path), "w", newline="") as out:
+    try:
+        _write(Path(path), int(n_columns), sys.stdin.buffer)
+    except OSError as exc:
+        print(f"{path}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _write(path: Path, n_columns: int, stdin) -> None:
+    fmt = row_format(n_columns)
+    with open(path, "w", newline="") as out:
         while head := _read_exactly(stdin, _HEADER.size):
             (n,) = _HEADER.unpack(head)
             if n >> 63:  # text, as it is
@@ -104,10 +134,9 @@ def main(argv=None) -> int:
                 continue
             values = array.array("d")
             values.frombytes(_read_exactly(stdin, 8 * n))
-            rows = len(values) // int(n_columns)
+            rows = len(values) // n_columns
             out.write((fmt * rows) % tuple(values))
             out.flush()
-    return 0
 
 
 if __name__ == "__main__":

@@ -44,3 +44,24 @@ class FmuError(CosimError):
                   if m.startswith(("[ERROR]", "[FATAL]", "[DISCARD]"))]
         logged = f": {' | '.join(errors[-3:])}" if errors else ""
         super().__init__(f"FMU instance '{instance}': {call} failed{where} ({detail}){logged}")
+
+
+class ObserverError(CosimError):
+    """An observer (a recorder, a progress display) failed: the run fails with it, since what
+    it was to keep is not kept."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM, where a command turns it into one) stopped the work.
+
+    A :class:`KeyboardInterrupt`, so that it stops every caller as Ctrl-C does; its message says
+    where it stopped and what was kept.
+
+    Attributes
+    ----------
+    outcome : object or None
+        For a co-simulation: its :class:`~orchestrator.core.execution.Outcome` (status
+        ``"interrupted"``, the steps reached).
+    """
+
+    outcome = None

@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
+import threading
 import time as wallclock
 from dataclasses import dataclass, field
 
 from fmpy import read_model_description
 
-from .errors import CosimError, FmuError
+from .errors import CosimError, FmuError, Interrupted, ObserverError
 from .slave import FmuFile, SlaveAdapter
 from .system import System, check_system
 
@@ -22,7 +24,7 @@ class Outcome:
     Attributes
     ----------
     status : str
-        ``"completed"`` or ``"failed"``.
+        ``"completed"``, ``"failed"`` or ``"interrupted"`` (Ctrl-C).
     steps : int
         Communication steps completed.
     time : float
@@ -30,7 +32,7 @@ class Outcome:
     wall_time_s : float
         Wall-clock duration of initialization and stepping [s].
     error : dict or None
-        For a failed run: message, instance, FMI call and time.
+        For a run that did not complete: message, instance, FMI call and time.
     """
 
     status: str = "completed"
@@ -58,6 +60,35 @@ def step_count(start: float, stop: float, step: float) -> int:
         raise CosimError(f"stop time {stop!r} s is not start time {start!r} s plus a positive "
                          f"whole number of steps of {step!r} s")
     return n
+
+
+class _StopRequest:
+    """Ctrl-C (SIGINT) during a run, when it runs in the main thread with Python's own handler.
+
+    The first SIGINT only asks the run to stop at the next communication point, so that the
+    interrupt never lands inside an FMU (a Python slave would report it as its own failure);
+    a second one interrupts at once, and what the FMU then reports counts as the interrupt.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> "_StopRequest":
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 class Execution:
@@ -177,51 +208,106 @@ class Execution:
             self.slaves[inst].exit_initialization()
 
     def run(self) -> Outcome:
-        """Initialize, step to the stop time, and always finish observers and free the FMUs."""
+        """Initialize, step to the stop time, and always finish observers and free the FMUs.
+
+        A run whose FMU or observer fails returns its outcome (status ``"failed"``, the error);
+        an observer that fails to finish (a CSV file not written) fails the run too.
+
+        Raises
+        ------
+        Interrupted
+            On Ctrl-C (in the main thread: at the next communication point), after the
+            observers finished with the rows reached; its ``outcome`` says where.
+        """
         outcome = Outcome(time=self.start_time)
         started = wallclock.perf_counter()
         k = 0
-        try:
-            self._load()
-            self._initialize(outcome)
-            self.algorithm.setup(self.slaves, self.system.connections, self.system.order,
-                                 self.watched)
-            self.algorithm.initialize()
-            for obs in self.observers:
-                obs.start(self.n_steps, self.algorithm)
-            for obs in self.observers:
-                obs.observe(0, self.start_time, self.algorithm)
-            step, observers, algorithm = self.algorithm.step, self.observers, self.algorithm
-            exact, t0, h = self.time_grid == "exact", self.start_time, self.step_size
-            t = self.time_of(0)
-            for k in range(self.n_steps):
-                # the same numbers as time_of and step_of, without their calls
-                t_next = t0 + (k + 1) * h if exact else self.time_of(k + 1)
-                step(t, h if exact else t_next - t)
-                outcome.steps = k + 1
-                outcome.time = t = t_next
-                for obs in observers:
-                    obs.observe(k + 1, t, algorithm)
-        except FmuError as exc:
-            outcome.status = "failed"
-            outcome.error = {"message": str(exc), "instance": exc.instance, "call": exc.call,
-                             "time": exc.time, "fmu_log": exc.messages}
-            logger.info("run stopped: %s", exc)  # the outcome carries the error to the caller
-        except CosimError as exc:
-            outcome.status = "failed"
-            outcome.error = {"message": str(exc), "instance": None, "call": None,
-                             "time": outcome.time}
-            logger.info("run stopped: %s", exc)
-        finally:
-            for obs in self.observers:
-                try:
-                    obs.finish(outcome)
-                except Exception:  # one broken observer must not hide the run's own outcome
-                    logger.exception("observer %r failed to finish", obs)
-            # the observers' work counts: a recorder that writes after the steps is waited for
-            outcome.wall_time_s = wallclock.perf_counter() - started
-            self._release()
+        with _StopRequest() as stop:
+            try:
+                self._load()
+                self._initialize(outcome)
+                self.algorithm.setup(self.slaves, self.system.connections, self.system.order,
+                                     self.watched)
+                self.algorithm.initialize()
+                for obs in self.observers:
+                    obs.start(self.n_steps, self.algorithm)
+                self._observe(0, self.start_time)
+                step, observers, algorithm = self.algorithm.step, self.observers, self.algorithm
+                exact, t0, h = self.time_grid == "exact", self.start_time, self.step_size
+                t = self.time_of(0)
+                for k in range(self.n_steps):
+                    if stop.requested:
+                        raise KeyboardInterrupt
+                    # the same numbers as time_of and step_of, without their calls
+                    t_next = t0 + (k + 1) * h if exact else self.time_of(k + 1)
+                    step(t, h if exact else t_next - t)
+                    outcome.steps = k + 1
+                    outcome.time = t = t_next
+                    try:
+                        for obs in observers:
+                            obs.observe(k + 1, t, algorithm)
+                    except CosimError:
+                        raise
+                    except Exception as exc:
+                        raise ObserverError(f"{obs.describe()} failed at t = {t:.6g} s: "
+                                            f"{exc}") from exc
+            except KeyboardInterrupt:
+                self._interrupted(outcome)
+            except FmuError as exc:
+                if stop.requested:  # a second Ctrl-C, raised inside the FMU's own code
+                    self._interrupted(outcome)
+                else:
+                    outcome.status = "failed"
+                    outcome.error = {"message": str(exc), "instance": exc.instance,
+                                     "call": exc.call, "time": exc.time,
+                                     "fmu_log": exc.messages}
+                    logger.info("run stopped: %s", exc)  # the outcome carries the error
+            except CosimError as exc:
+                outcome.status = "failed"
+                outcome.error = {"message": str(exc), "instance": None, "call": None,
+                                 "time": outcome.time}
+                logger.info("run stopped: %s", exc)
+            finally:
+                for obs in self.observers:
+                    try:
+                        obs.finish(outcome)
+                    except Exception as exc:  # what it was to keep is lost: the run failed
+                        self._observer_failed(outcome, f"{obs.describe()} failed: {exc}")
+                # the observers' work counts: a recorder that writes after the steps is waited for
+                outcome.wall_time_s = wallclock.perf_counter() - started
+                self._release()
+        if outcome.status == "interrupted":
+            exc = Interrupted(outcome.error["message"])
+            exc.outcome = outcome
+            raise exc
         return outcome
+
+    def _observe(self, step: int, time: float) -> None:
+        for obs in self.observers:
+            try:
+                obs.observe(step, time, self.algorithm)
+            except CosimError:
+                raise
+            except Exception as exc:
+                raise ObserverError(f"{obs.describe()} failed at t = {time:.6g} s: {exc}") from exc
+
+    @staticmethod
+    def _interrupted(outcome: Outcome) -> None:
+        outcome.status = "interrupted"
+        outcome.error = {"message": f"interrupted at t = {outcome.time:.6g} s after "
+                                    f"{outcome.steps} steps", "instance": None, "call": None,
+                         "time": outcome.time}
+        logger.info("run interrupted at t = %g s", outcome.time)
+
+    @staticmethod
+    def _observer_failed(outcome: Outcome, message: str) -> None:
+        logger.info("run failed: %s", message)
+        if outcome.status == "completed":
+            outcome.status = "failed"
+            outcome.error = {"message": message, "instance": None, "call": None,
+                             "time": outcome.time}
+        else:  # the first reason stays; this one is added
+            outcome.error["message"] += f"; also, {message}"
 
     def initial_values(self) -> dict:
         """Initialize the system as a run does, return the values the init couplings copied.

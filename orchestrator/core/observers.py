@@ -14,6 +14,10 @@ from .csv_writer import CsvWriterProcess
 class Observer:
     """Base observer: reads nothing, does nothing. Subclasses override what they need."""
 
+    def describe(self) -> str:
+        """What this observer is, for messages."""
+        return type(self).__name__
+
     def reads(self) -> list[tuple[str, str]]:
         """The (instance, variable) pairs this observer reads; the algorithm keeps them fresh."""
         return []
@@ -52,6 +56,9 @@ class CsvRecorder(Observer):
         self._writer = None
         self._columns = None
         self.rows = 0
+
+    def describe(self):
+        return f"the CSV recorder of '{self.path}'"
 
     def reads(self):
         return list(self.variables)
