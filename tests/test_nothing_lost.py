@@ -113,3 +113,100 @@ def test_ctrl_c_during_a_run_is_an_interrupt_and_keeps_the_rows_reached(tmp_path
     assert summary["rows_recorded"] == len(rows) == summary["steps"] + 1 > 1
     assert rows.time[-1] == pytest.approx(summary["time_reached_s"])
     assert f"{len(rows)} rows kept in" in err and err.count("\n") == 1
+
+
+def test_tune_interrupted_keeps_tuned_json_and_a_rerun_resumes_from_it(tmp_path, fmu_dir):
+    out = tmp_path / "tune"
+    args = ("tune", REPO / "scenarios" / "paper" / "elasto_static.toml", "--out", out, "--fmus",
+            fmu_dir, "--budget", "6", "--stop-time", "0.2", "--workers", "1", "--quiet")
+    proc = start(*args)
+    try:
+        wait_for(lambda: (out / "tuned.json").is_file(), proc, timeout=180)
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    first = json.loads((out / "tuned.json").read_text())
+    n = len(first["evaluations"])
+    assert proc.returncode == 130, err
+    assert first["complete"] is False and 2 <= n < 6
+    assert f"{n} of 6 evaluations kept in {out / 'tuned.json'} (complete = false)" in err
+    again = cosim(*args, timeout=300)
+    assert again.returncode == 0, again.stderr
+    final = json.loads((out / "tuned.json").read_text())
+    assert final["complete"] is True and len(final["evaluations"]) == 6
+    resumed = [e for e in final["evaluations"] if e.get("resumed")]
+    assert len(resumed) == n  # the kept ones, not run again: their wall times are the first run's
+    assert sorted(e["wall_time_s"] for e in resumed) == sorted(e["wall_time_s"] for e in first["evaluations"])
+    # another tuning into the same folder is refused, with one line
+    other = cosim(*args[:-7], "--budget", "4", "--stop-time", "0.2", "--quiet")
+    assert other.returncode == 2 and "belongs to another tuning" in other.stderr
+    assert other.stderr.count("\n") == 1
+
+
+# --- item 8: output folders ---------------------------------------------------------------------
+@pytest.fixture
+def run_folder(tmp_path, fmu_dir):
+    """A folder holding the results of `cdpr-cosim run` (0.05 s)."""
+    out = tmp_path / "run-out"
+    proc = cosim("run", scenario_file(tmp_path, 0.05), "--out", out, "--fmus", fmu_dir, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def tiny_study(tmp_path: Path, scenario: Path) -> Path:
+    path = tmp_path / "tiny_study.toml"
+    path.write_text(f'[study]\nscenarios = ["{scenario}"]\nsamples = 1\n[[vary]]\n'
+                    'parameter = "plant.m"\ndraw = "uniform"\nrelative = 0.05\n')
+    return path
+
+
+def test_study_into_a_run_folder_is_refused_in_one_line(tmp_path, fmu_dir, run_folder):
+    before = (run_folder / "summary.json").read_text()
+    proc = cosim("study", tiny_study(tmp_path, scenario_file(tmp_path, 0.05, "s.toml")), "--out",
+                 run_folder, "--fmus", fmu_dir, "--workers", "1", "--quiet")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr == (f"error: --out {run_folder}: holds the results of 'cdpr-cosim run'; "
+                           "use another --out folder, or add --overwrite to empty it first\n")
+    assert (run_folder / "summary.json").read_text() == before
+
+
+def test_run_into_a_used_folder_is_refused_and_overwrite_empties_it(tmp_path, fmu_dir):
+    out = tmp_path / "used"
+    out.mkdir()
+    (out / "old-notes.txt").write_text("not a result of run")
+    scen = scenario_file(tmp_path, 0.05)
+    proc = cosim("run", scen, "--out", out, "--fmus", fmu_dir, "--quiet")
+    assert proc.returncode == 2 and "holds files that 'cdpr-cosim run' did not write (old-notes.txt)" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["old-notes.txt"]
+    proc = cosim("run", scen, "--out", out, "--fmus", fmu_dir, "--quiet", "--overwrite")
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == [".cdpr-cosim.json", "results.csv", "summary.json"]
+    again = cosim("run", scen, "--out", out, "--fmus", fmu_dir, "--quiet")  # its own folder
+    assert again.returncode == 0, again.stderr
+    assert json.loads((out / "summary.json").read_text())["command"] == "run"
+
+
+def test_overwrite_never_empties_a_folder_holding_the_inputs(tmp_path, fmu_dir):
+    (tmp_path / "other").write_text("x")
+    proc = cosim("run", scenario_file(tmp_path, 0.05), "--out", tmp_path, "--fmus", fmu_dir,
+                 "--quiet", "--overwrite")
+    assert proc.returncode == 2 and "--overwrite would delete" in proc.stderr
+    assert (tmp_path / "other").exists()
+
+
+def test_bad_input_found_after_the_schema_check_leaves_no_folder(tmp_path, fmu_dir):
+    scen = scenario_file(tmp_path, 0.05)
+    proc = cosim("run", scen, "--out", tmp_path / "no-run", "--fmus", tmp_path / "no-fmus", "--quiet")
+    assert proc.returncode == 1 and "not found" in proc.stderr
+    missing = tmp_path / "missing-fmu.toml"
+    missing.write_text(f"[fmus]\nplant = '{tmp_path / 'nowhere.fmu'}'\n[simulation]\nstop_time = 0.05\n")
+    proc = cosim("study", tiny_study(tmp_path, missing), "--out", tmp_path / "no-study",
+                 "--fmus", fmu_dir, "--quiet")
+    assert proc.returncode == 1 and "nowhere.fmu" in proc.stderr
+    proc = cosim("study", tiny_study(tmp_path, scen), "--out", tmp_path / "no-cluster",
+                 "--fmus", fmu_dir, "--quiet", "--scheduler", "tcp://127.0.0.1:9", timeout=120)
+    assert proc.returncode == 1 and "cannot connect to the Dask scheduler" in proc.stderr
+    assert not any((tmp_path / n).exists() for n in ("no-run", "no-study", "no-cluster"))

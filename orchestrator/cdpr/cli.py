@@ -42,7 +42,7 @@ def _run(args) -> int:
 
 def _reproduce(args) -> int:
     from .reproduce import reproduce
-    summary = reproduce(args.out, args.fmus, jobs=args.jobs)
+    summary = reproduce(args.out, args.fmus, jobs=args.jobs, overwrite=args.overwrite)
     print((Path(args.out) / "table.md").read_text(), end="")
     failed = [n for n, r in summary["results"].items() if r["status"] != "completed"]
     print(f"wrote {Path(args.out) / 'summary.json'} and figures in {args.out} "
@@ -57,7 +57,7 @@ def _export(args) -> int:
     from .export import export
     from .schema import load_scenario
     scenario = load_scenario(args.scenario)
-    written = export(scenario, args.out, args.fmus)
+    written = export(scenario, args.out, args.fmus, overwrite=args.overwrite)
     print(f"wrote {written['ssp']} and {written['osp']}")
     if scenario.simulation.algorithm != "jacobi":
         print(f"warning: {args.scenario} uses {scenario.simulation.algorithm} coupling; "
@@ -77,7 +77,7 @@ def _calibrate(args) -> int:
     settings = CalibrationSettings.from_table(Table(problems, "calibrate", given))
     problems.raise_if_any()
     cal = calibrate(scenario, settings, args.fmus)
-    written = write_calibration(cal, args.out, scenario.source)
+    written = write_calibration(cal, args.out, scenario.source, overwrite=args.overwrite)
     ident = cal.result.identifiability
     print(f"{scenario.name}: {len(cal.poses)} poses, rank {ident.rank}, condition "
           f"{ident.condition:.4g}, s^2 = {cal.result.residual_variance:.3g}; wrote "
@@ -145,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmus", default="fmus", help="folder of the FMUs (default: fmus)")
     p.add_argument("--jobs", type=int, default=None,
                    help="scenarios run in parallel (default: number of CPUs, at most 4)")
+    _overwrite_argument(p)
     p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("export", help="write a scenario as SSP 1.0 and as an OSP system structure",

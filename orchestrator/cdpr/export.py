@@ -28,6 +28,7 @@ from pathlib import Path
 from lxml import etree
 
 from ..core.errors import CosimError
+from .outputs import claim_output
 from .runner import prepare
 from .scenario import Scenario
 from ..core.system import System
@@ -187,7 +188,7 @@ def ssp_schema_problems(ssd: etree._Element) -> list[str]:
     return [] if schema.validate(ssd) else [str(e) for e in schema.error_log]
 
 
-def export(scenario: Scenario, out_dir, fmu_dir="fmus") -> dict:
+def export(scenario: Scenario, out_dir, fmu_dir="fmus", overwrite: bool = False) -> dict:
     """Write ``DIR/<scenario>.ssp`` and ``DIR/osp/OspSystemStructure.xml`` (FMUs beside it).
 
     Returns
@@ -206,7 +207,7 @@ def export(scenario: Scenario, out_dir, fmu_dir="fmus") -> dict:
     problems = ssp_schema_problems(ssd)
     if problems:
         raise CosimError(f"exported SSD for '{scenario.name}' is not valid SSP 1.0: {problems[0]}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    claim_output(out_dir, "export", overwrite, inputs=[scenario.source, *run.system.fmus.values()])
     ssp_path = out_dir / f"{scenario.name}.ssp"
     packed = {Path(path).name: portable_fmu(Path(path).read_bytes())
               for path in dict.fromkeys(run.system.fmus.values())}

@@ -60,23 +60,33 @@ def claim_output(out_dir, command: str, overwrite: bool = False, inputs=()) -> P
         or ``overwrite`` would delete what it must not.
     """
     out_dir = Path(out_dir)
-    owner = folder_owner(out_dir)
-    entries = sorted(p.name for p in out_dir.iterdir()) if out_dir.is_dir() else []
-    if entries and owner != command:
-        held = (f"holds the results of 'cdpr-cosim {owner}'" if owner else
-                f"holds files that 'cdpr-cosim {command}' did not write "
-                f"({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''})")
-        if not overwrite:
-            raise OutputFolderError(f"--out {out_dir}: {held}; use another --out folder, or "
-                                    "add --overwrite to empty it first")
-        _empty(out_dir, held, inputs)
+    owner, held = _refusal(out_dir, command, overwrite, inputs)
+    if held:
+        _empty(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if owner != command:
         (out_dir / MARKER).write_text(json.dumps({"command": command}) + "\n")
     return out_dir
 
 
-def _empty(out_dir: Path, held: str, inputs) -> None:
+def check_output(out_dir, command: str, overwrite: bool = False, inputs=()) -> None:
+    """Raise the :class:`OutputFolderError` that :func:`claim_output` would, touching nothing
+    (for a command that checks the folder before a long set-up, such as a cluster)."""
+    _refusal(Path(out_dir), command, overwrite, inputs)
+
+
+def _refusal(out_dir: Path, command: str, overwrite: bool, inputs) -> tuple:
+    """(owner, what the folder holds when it must be emptied first, else "")."""
+    owner = folder_owner(out_dir)
+    entries = sorted(p.name for p in out_dir.iterdir()) if out_dir.is_dir() else []
+    if not entries or owner == command:
+        return owner, ""
+    held = (f"holds the results of 'cdpr-cosim {owner}'" if owner else
+            f"holds files that 'cdpr-cosim {command}' did not write "
+            f"({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''})")
+    if not overwrite:
+        raise OutputFolderError(f"--out {out_dir}: {held}; use another --out folder, or "
+                                "add --overwrite to empty it first")
     folder = out_dir.resolve()
     if _inside(Path.cwd().resolve(), folder):
         raise OutputFolderError(f"--out {out_dir}: {held}; --overwrite does not empty the "
@@ -85,6 +95,10 @@ def _empty(out_dir: Path, held: str, inputs) -> None:
         if item is not None and _inside(Path(os.path.abspath(item)).resolve(), folder):
             raise OutputFolderError(f"--out {out_dir}: {held}; --overwrite would delete "
                                     f"'{item}', which this command reads")
+    return owner, held
+
+
+def _empty(out_dir: Path) -> None:
     for entry in out_dir.iterdir():
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry)

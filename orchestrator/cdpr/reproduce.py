@@ -20,6 +20,7 @@ from components.physics.params import DEFAULT_EXIT_POINTS
 from . import plotting
 from ..core.child import python_module
 from ..core.errors import CosimError
+from .outputs import claim_output
 from .results import Results
 from .runner import run_scenario
 from .schema import MODEL_GAINS, load_scenario
@@ -117,7 +118,7 @@ def write_table(results: dict, path) -> str:
     return text
 
 
-def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None) -> dict:
+def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, overwrite: bool = False) -> dict:
     """Build the FMUs if needed, run the four paper scenarios and the two beyond the paper,
     write summary, table and figures.
 
@@ -127,9 +128,9 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None) -> dict:
         The content of ``summary.json``.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     ensure_fmus(fmu_dir)
+    claim_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir])
     # The slowest runs (the elasto-dynamic predictors) first, so that the pool ends together.
     order = sorted(ALL_STRATEGIES, key=lambda n: not n.startswith("elasto_dynamic"))
     tasks = [(name, str(scenario_path(name)), str(out_dir / name), str(fmu_dir)) for name in order]

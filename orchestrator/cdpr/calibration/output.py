@@ -18,6 +18,7 @@ from components.physics.params import cable_stiffness_product
 
 from . import Calibration
 from .model import PARAMETER_NAMES, PARAMETER_UNITS, parameter_vector
+from ..outputs import claim_output
 
 FILES = ("calibration.toml", "report.md", "residuals.png")
 
@@ -94,8 +95,11 @@ def _plot(cal: Calibration, path: Path) -> None:
     plt.close(fig)
 
 
-def write_calibration(cal: Calibration, out_dir, source: str) -> dict:
+def write_calibration(cal: Calibration, out_dir, source: str, overwrite: bool = False) -> dict:
     """Write calibration.toml, report.md and residuals.png into ``out_dir``, all or none.
+
+    ``out_dir`` is claimed for ``calibrate`` (:func:`~..outputs.claim_output`, with
+    ``overwrite``).
 
     Returns
     -------
@@ -103,7 +107,7 @@ def write_calibration(cal: Calibration, out_dir, source: str) -> dict:
         File name -> path written.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    claim_output(out_dir, "calibrate", overwrite, inputs=[source])
     tmp = Path(tempfile.mkdtemp(prefix=".calibration-", dir=out_dir))
     try:
         (tmp / "calibration.toml").write_text(_toml(cal, source))

@@ -25,6 +25,9 @@ def _cluster_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive, default=None, metavar="N",
                    help="LocalCluster worker processes, one thread each (default: CPU count)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="use an output folder that holds another command's results or other "
+                        "files (or, for tune, another tuning): empty it first")
 
 
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
@@ -68,7 +71,7 @@ def study_command(args) -> int:
     _sigterm_as_interrupt()
     summary = run_study(study, args.out, args.fmus, scheduler=args.scheduler,
                         workers=args.workers, samples=args.samples, progress=not args.quiet,
-                        keep_results=args.keep_results)
+                        keep_results=args.keep_results, overwrite=args.overwrite)
     print((Path(args.out) / "table.md").read_text(), end="")
     s = summary["study"]
     failed = sum(v["n_failed"] for v in summary["strategies"].values())
@@ -85,7 +88,7 @@ def tune_command(args) -> int:
     result = tune_scenario(scenario, args.out, args.fmus, scheduler=args.scheduler,
                            workers=args.workers, budget=args.budget, per_winch=args.per_winch,
                            cost=args.cost, stop_time=args.stop_time, seed=args.seed,
-                           progress=not args.quiet)
+                           progress=not args.quiet, overwrite=args.overwrite)
     g = result["gains"]
     own = "failed" if result["own_cost"] is None else f"{result['own_cost']:.6g}"
     fmt = ", ".join

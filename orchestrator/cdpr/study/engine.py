@@ -26,6 +26,7 @@ from pathlib import Path
 from ...core.errors import CosimError
 from ..results import integral_squared_winch_error
 from ..runner import Run, run_in_memory
+from ..outputs import check_output, claim_output, folder_owner
 from ..schema import Study, StudyError
 from .plan import FmuRef, Plan, Task, plan_study
 from .rows import FINAL, METRICS, SampleLog, SampleRow, read_rows
@@ -340,20 +341,18 @@ def _missing(plan: Plan, csv_path: Path) -> list:
 
 
 def _run_tasks(plan: Plan, todo: list, engine, sink: _Progress) -> bool:
-    """Run ``todo`` on ``engine`` (a context, entered only when there is a task) into
-    ``sink``, and close the sink; True when interrupted."""
+    """Run ``todo`` on ``engine`` (open; None when there is no task) into ``sink``, and close
+    the sink; True when interrupted."""
     try:
         if todo:
-            with engine as open_engine:
-                open_engine.wait_for_workers()
-                sink.workers = open_engine.n_workers
-                blobs = open_engine.blobs(plan.files)
-                futures = {}
-                for t in todo:
-                    needed = {ref.digest: blobs[ref.digest] for ref in t.fmus.values()}
-                    key = f"cdpr-sample-{plan.fingerprint[:10]}-{t.scenario}-{t.sample}-{time.time_ns()}"
-                    futures[open_engine.submit(run_sample, t, needed, key=key)] = t
-                open_engine.gather_as_completed(futures, sink)
+            sink.workers = engine.n_workers
+            blobs = engine.blobs(plan.files)
+            futures = {}
+            for t in todo:
+                needed = {ref.digest: blobs[ref.digest] for ref in t.fmus.values()}
+                key = f"cdpr-sample-{plan.fingerprint[:10]}-{t.scenario}-{t.sample}-{time.time_ns()}"
+                futures[engine.submit(run_sample, t, needed, key=key)] = t
+            engine.gather_as_completed(futures, sink)
     except KeyboardInterrupt:
         return True
     finally:
@@ -363,7 +362,8 @@ def _run_tasks(plan: Plan, todo: list, engine, sink: _Progress) -> bool:
 
 def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = None,
               workers: int | None = None, samples: int | None = None, progress: bool = True,
-              engine: Engine | None = None, keep_results: bool = False) -> dict:
+              engine: Engine | None = None, keep_results: bool = False,
+              overwrite: bool = False) -> dict:
     """Run every missing sample of every scenario; write samples.csv, summary, table, figures.
 
     Parameters
@@ -380,6 +380,10 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
     keep_results : bool
         Also write each sample's series to ``DIR/results/<scenario>/sample-<k>.csv``
         (written by the worker: ``DIR`` must be on a file system the workers share).
+    overwrite : bool
+        Claim ``out_dir`` even when it holds another command's results
+        (:func:`~..outputs.claim_output`); it is claimed once the study, the FMUs and the
+        cluster are checked.
 
     Returns
     -------
@@ -400,12 +404,19 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
     ensure_fmus(fmu_dir)
     plan = plan_study(study, fmu_dir, results_dir=out_dir / "results" if keep_results else None)
     planned = time.perf_counter()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _check_fingerprint(out_dir, plan, study)
     csv_path = out_dir / "samples.csv"
-    todo, context = _missing(plan, csv_path), engine_context(engine, scheduler, workers)
-    sink = _Progress(csv_path, plan, len(todo), progress, study.name)
-    interrupted = _run_tasks(plan, todo, context, sink)
+    check_output(out_dir, "study", overwrite, inputs=[study.source, *plan.files.values()])
+    resumed = folder_owner(out_dir) == "study" and csv_path.is_file()
+    todo = _missing(plan, csv_path) if resumed else list(plan.tasks)
+    context = engine_context(engine, scheduler, workers) if todo else contextlib.nullcontext()
+    with context as open_engine:
+        if open_engine is not None:
+            open_engine.wait_for_workers()  # the cluster is there: now the folder
+        claim_output(out_dir, "study", overwrite, inputs=[study.source, *plan.files.values()])
+        _check_fingerprint(out_dir, plan, study)
+        todo = _missing(plan, csv_path)
+        sink = _Progress(csv_path, plan, len(todo), progress, study.name)
+        interrupted = _run_tasks(plan, todo, open_engine, sink)
     ran = time.perf_counter()
     summary = write_report(study, plan, read_rows(csv_path), out_dir, wall_time_s=ran - started,
                            workers=sink.workers, scheduler=scheduler,

@@ -42,12 +42,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.errors import CosimError
+from ...core.errors import CosimError, Interrupted
 from ...core.execution import step_count
+from ..outputs import OutputFolderError, check_output, claim_output, folder_owner
 from ..schema import Scenario, Study, Vary
 from .engine import Engine, engine_context, run_sample
 from .plan import Plan, plan_study
 from .rows import SampleRow
+from .samples import canonical_digest
 
 KP_BOX = (0.05, 20.0)  # N.m/rad
 KI_BOX = (1e-3, 5.0)  # N.m/(rad.s)
@@ -314,10 +316,14 @@ class Tuner:
         What tuned.json says besides the evaluations (updated here).
     bar : tqdm
         Progress, one tick per evaluation.
+    kept : dict
+        Evaluations of an interrupted tuning of the same set-up (:func:`gains_key` -> its
+        entry in tuned.json): the search asks for the same gains again, and gets these instead
+        of a new co-simulation.
     """
 
     def __init__(self, scenario: Scenario, plan: Plan, space: "GainSpace", cost: str,
-                 out_path: Path, result: dict, bar):
+                 out_path: Path, result: dict, bar, kept: dict | None = None):
         self.scenario, self.template, self.space = scenario, plan.tasks[0], space
         self.files, self.measure = plan.files, "rms_norm_mm" if cost == "rms" else "ise"
         self.out_path, self.result, self.bar = out_path, result, bar
@@ -327,6 +333,7 @@ class Tuner:
         self.rounds = 0
         self.started = time.perf_counter()
         self.engine: Engine | None = None
+        self.kept = dict(kept or {})
 
     def task(self, gains: dict, index: int):
         """The template task with other gains (PID and the reference FMU's predictor)."""
@@ -340,30 +347,45 @@ class Tuner:
             values={f"controller.{k}": tuple(v) for k, v in gains.items()})
 
     def evaluate_gains(self, list_of_gains: list, round_no) -> list[float]:
-        """Run every set of gains on the engine at once; record and return their costs."""
-        blobs = self.engine.blobs(self.files)
+        """Run every set of gains on the engine at once (those kept from an interrupted tuning
+        are not run again); record and return their costs. Interrupted, the evaluations that
+        finished are recorded before the interrupt goes on."""
+        rows = [None] * len(list_of_gains)
         futures = {}
         for i, gains in enumerate(list_of_gains):
+            if gains_key(gains) in self.kept:
+                continue
             t = self.task(gains, len(self.evaluations) + i)
             key = f"cdpr-tune-{self.scenario.name}-{t.sample}-{time.time_ns()}"
-            futures[self.engine.submit(run_sample, t, blobs, key=key)] = (i, t)
-        rows = [None] * len(futures)
+            futures[self.engine.submit(run_sample, t, self.engine.blobs(self.files), key=key)] = (i, t)
+        self.bar.update(len(list_of_gains) - len(futures))
 
         def on_result(tag, value):
             i, t = tag
             rows[i] = value if not isinstance(value, BaseException) else SampleRow(
                 t.sample, t.scenario, "lost", t.values, error=f"{type(value).__name__}: {value}")
             self.bar.update(1)
-        self.engine.gather_as_completed(futures, on_result)
-        costs = []
-        for gains, row in zip(list_of_gains, rows):
-            c = row.metrics[self.measure] if row.status == "completed" else math.inf
-            self.evaluations.append({"kp": gains["kp"], "ki": gains["ki"], "kd": gains["kd"],
-                                     "cost": c if math.isfinite(c) else None,
-                                     "status": row.status, "error": row.error,
-                                     "round": round_no, "wall_time_s": row.wall_time_s})
-            costs.append(c)
+        try:
+            if futures:
+                self.engine.gather_as_completed(futures, on_result)
+        finally:  # also when interrupted: what finished is kept
+            costs = [self._record(gains, row, round_no) for gains, row in zip(list_of_gains, rows)]
         return costs
+
+    def _record(self, gains: dict, row, round_no) -> float:
+        """Append the evaluation of ``gains`` (its row, or the one kept) and return its cost."""
+        entry = self.kept.get(gains_key(gains))
+        if entry is not None:
+            entry = {**entry, "round": round_no, "resumed": True}
+        elif row is not None:
+            c = row.metrics[self.measure] if row.status == "completed" else math.inf
+            entry = {"kp": gains["kp"], "ki": gains["ki"], "kd": gains["kd"],
+                     "cost": c if math.isfinite(c) else None, "status": row.status,
+                     "error": row.error, "round": round_no, "wall_time_s": row.wall_time_s}
+        else:  # not finished (interrupted)
+            return math.inf
+        self.evaluations.append(entry)
+        return entry["cost"] if entry["cost"] is not None else math.inf
 
     def evaluate_points(self, points: list) -> list[float]:
         """:func:`minimise`'s evaluation: the scenario's own gains exactly, not mapped back
@@ -400,6 +422,37 @@ class Tuner:
         return c_best
 
 
+def gains_key(gains: dict) -> tuple:
+    """The gains of an evaluation as one hashable value (the floats exactly)."""
+    return tuple(float(v) for k in ("kp", "ki", "kd") for v in gains[k])
+
+
+def _kept_evaluations(out_dir: Path, fingerprint: str, overwrite: bool) -> dict:
+    """The evaluations in ``out_dir``'s tuned.json when it is an unfinished or finished tuning
+    of the same set-up (``fingerprint``); {} when there is none or ``overwrite``.
+
+    Raises
+    ------
+    OutputFolderError
+        If tuned.json is that of another tuning, without ``overwrite``.
+    """
+    path = out_dir / "tuned.json"
+    if overwrite or folder_owner(out_dir) != "tune" or not path.is_file():
+        return {}
+    try:
+        old = json.loads(path.read_text())
+    except ValueError as exc:
+        raise OutputFolderError(f"{path}: not valid JSON ({exc}); use another --out folder, "
+                                "or --overwrite to start over") from None
+    if old.get("fingerprint") != fingerprint:
+        raise OutputFolderError(
+            f"{path} belongs to another tuning (scenario '{old.get('scenario')}', cost "
+            f"{old.get('cost_name')}, budget {old.get('budget')}, seed {old.get('seed')}, or other "
+            "FMUs, stop time or gains per winch); use another --out folder, or --overwrite to "
+            "start over")
+    return {gains_key(e): e for e in old.get("evaluations", []) if e.get("status") != "lost"}
+
+
 def _check_arguments(scenario: Scenario, cost: str, stop_time: float | None) -> None:
     if cost not in COSTS:
         raise CosimError(f"cost '{cost}' is not allowed; allowed: {', '.join(COSTS)}")
@@ -415,8 +468,13 @@ def _check_arguments(scenario: Scenario, cost: str, stop_time: float | None) -> 
 def tune_scenario(scenario, out_dir, fmu_dir="fmus", scheduler=None, workers=None,
                   budget: int = 48, per_winch: bool = False, cost: str = "rms",
                   stop_time: float | None = None, seed: int = 0, progress: bool = True,
-                  engine: Engine | None = None) -> dict:
+                  engine: Engine | None = None, overwrite: bool = False) -> dict:
     """Tune the scenario's PID gains; write ``DIR/tuned.json`` after every batch.
+
+    A tuned.json of the same set-up in ``out_dir`` (interrupted or not) is resumed: the search,
+    seeded, asks for the same gains again and reuses their evaluations (``"resumed": true``)
+    instead of running them. ``out_dir`` is claimed for ``tune`` (with ``overwrite``:
+    :func:`~..outputs.claim_output`) once the scenario, the FMUs and the cluster are checked.
 
     Each evaluation is the scenario with other gains (in the PID and in the reference FMU's
     predictor copy, as ``[controller]`` sets them), run to ``stop_time`` on the Dask cluster.
@@ -431,30 +489,45 @@ def tune_scenario(scenario, out_dir, fmu_dir="fmus", scheduler=None, workers=Non
     ------
     CosimError
         If the scenario cannot be run, or every evaluation failed.
+    Interrupted
+        On Ctrl-C (or SIGTERM), once tuned.json holds what finished (complete = false).
     """
     from ..reproduce import ensure_fmus
     from tqdm import tqdm
     _check_arguments(scenario, cost, stop_time)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     ensure_fmus(fmu_dir)
     plan = plan_study(_gain_study(scenario, stop_time), fmu_dir,
                       measures=("ise",) if cost == "ise" else ())
     space = GainSpace(winch_loops(scenario, fmu_dir), per_winch)
     sim = scenario.simulation
-    result = {"scenario": scenario.name, "source": scenario.source, "cost_name": cost,
+    result = {"command": "tune", "scenario": scenario.name, "source": scenario.source,
+              "cost_name": cost,
               "cost_definition": COSTS[cost], "per_winch": per_winch,
               "stop_time_s": stop_time if stop_time is not None else sim.stop_time,
               "step_size_s": sim.step_size, "budget": budget, "seed": seed,
               "bounds": [w.bounds() for w in space.loops], "own_gains": None,
               "own_gains_inside_bounds": None, "complete": False}
+    result["fingerprint"] = canonical_digest({k: result[k] for k in (
+        "cost_name", "per_winch", "stop_time_s", "budget", "seed")} | {"plan": plan.fingerprint})
+    check_output(out_dir, "tune", overwrite, inputs=[scenario.source])
+    kept = _kept_evaluations(out_dir, result["fingerprint"], overwrite)
     with tqdm(total=budget, desc=f"tune {scenario.name}", unit="run",
               disable=None if progress else True) as bar:
-        tuner = Tuner(scenario, plan, space, cost, out_dir / "tuned.json", result, bar)
+        tuner = Tuner(scenario, plan, space, cost, out_dir / "tuned.json", result, bar, kept)
         result.update(own_gains=tuner.own, own_gains_inside_bounds=tuner.x_own is not None)
         bar.reset(total=budget + (0 if tuner.x_own is not None else 1))  # + the own gains
         with engine_context(engine, scheduler, workers) as open_engine:
-            best = tuner.run(open_engine, budget, seed)
+            open_engine.wait_for_workers()  # inputs and cluster checked: now the folder
+            claim_output(out_dir, "tune", overwrite, inputs=[scenario.source])
+            try:
+                best = tuner.run(open_engine, budget, seed)
+            except KeyboardInterrupt:
+                tuner.write()
+                n = len(tuner.evaluations)
+                raise Interrupted(f"tune interrupted: {n} of {budget} evaluations kept in "
+                                  f"{out_dir / 'tuned.json'} (complete = false); run the same "
+                                  "command again to resume from them") from None
     if not math.isfinite(best):
         tuner.write()
         raise CosimError(f"{scenario.source}: every one of the {len(tuner.evaluations)} "
