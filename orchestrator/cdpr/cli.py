@@ -26,11 +26,12 @@ def _run(args) -> int:
     from .runner import run_scenario
     from .schema import load_scenario
     scenario = load_scenario(args.scenario)
-    summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet)
+    summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet,
+                           overwrite=args.overwrite)
     metrics = summary.get("metrics", {})
     if summary["status"] != "completed":
         kept = (f"{summary['rows_recorded']} rows kept in {summary['results_csv']}"
-                if summary["rows_recorded"] else "no rows were recorded")
+                if summary["rows_recorded"] else "no rows were kept")
         print(f"error: run stopped: {summary['error']['message']} ({kept})", file=sys.stderr)
         return 1
     print(f"{scenario.name}: RMS |dp| = {metrics.get('rms_norm_mm', float('nan')):.3f} mm, "
@@ -41,7 +42,8 @@ def _run(args) -> int:
 
 def _reproduce(args) -> int:
     from .reproduce import reproduce
-    summary = reproduce(args.out, args.fmus, jobs=args.jobs, progress=not args.quiet)
+    summary = reproduce(args.out, args.fmus, jobs=args.jobs, progress=not args.quiet,
+                        overwrite=args.overwrite)
     print((Path(args.out) / "table.md").read_text(), end="")
     failed = [n for n, r in summary["results"].items() if r["status"] != "completed"]
     print(f"wrote {Path(args.out) / 'summary.json'} and figures in {args.out} "
@@ -56,7 +58,7 @@ def _export(args) -> int:
     from .export import export
     from .schema import load_scenario
     scenario = load_scenario(args.scenario)
-    written = export(scenario, args.out, args.fmus)
+    written = export(scenario, args.out, args.fmus, overwrite=args.overwrite)
     print(f"wrote {written['ssp']} and {written['osp']}")
     if scenario.simulation.algorithm != "jacobi":
         print(f"warning: {args.scenario} uses {scenario.simulation.algorithm} coupling; "
@@ -79,7 +81,7 @@ def _calibrate(args) -> int:
     from ..core.progress import TaskProgress
     with TaskProgress(0, f"calibrate {scenario.name}", "pose", enabled=not args.quiet) as progress:
         cal = calibrate(scenario, settings, args.fmus, progress=progress)
-    written = write_calibration(cal, args.out, scenario.source)
+    written = write_calibration(cal, args.out, scenario.source, overwrite=args.overwrite)
     ident = cal.result.identifiability
     print(f"{scenario.name}: {len(cal.poses)} poses, rank {ident.rank}, condition "
           f"{ident.condition:.4g}, s^2 = {cal.result.residual_variance:.3g}; wrote "
@@ -106,6 +108,13 @@ def _scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--fmus", default="fmus", help="folder of our FMUs (default: fmus)")
+    _overwrite_argument(p)
+
+
+def _overwrite_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="use an output folder that holds another command's results or other "
+                        "files: empty it first")
 
 
 def _version() -> str:
@@ -152,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None,
                    help="scenarios run in parallel (default: the number of CPUs, at most one per scenario)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    _overwrite_argument(p)
     p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("export", help="write a scenario as SSP 1.0 and as an OSP system structure",
@@ -220,15 +230,15 @@ def main(argv=None) -> int:
             raise
         for line in str(exc).splitlines() or [""]:  # a file with several problems: one line each
             print(f"error: {line}", file=sys.stderr)
-        return 1
+        return getattr(exc, "exit_code", 1)
     except OSError as exc:  # a file or folder the user named cannot be used
         if args.traceback:
             raise
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # an Interrupted says what was kept
+        print(f"error: {exc or 'interrupted'}", file=sys.stderr)
         return 130
     except Exception as exc:  # a bug: still one line, with the way to see more
         if args.traceback:

@@ -11,7 +11,6 @@ import json
 import logging
 import os
 import subprocess
-import sys
 import time
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -19,8 +18,10 @@ from pathlib import Path
 from components.physics.params import DEFAULT_EXIT_POINTS
 
 from . import plotting
+from ..core.child import python_module
 from ..core.errors import CosimError
 from ..core.progress import TaskProgress
+from .outputs import claim_output
 from .results import Results
 from .runner import run_scenario
 from .schema import MODEL_GAINS, load_scenario
@@ -69,7 +70,7 @@ def ensure_fmus(fmu_dir) -> None:
     if fmus_up_to_date(fmu_dir):
         return
     logger.info("building the FMUs into %s (missing or built from other source)", fmu_dir)
-    proc = subprocess.run([sys.executable, "-m", "components.build", "--out", str(fmu_dir)],
+    proc = subprocess.run(python_module("components.build", "--out", fmu_dir),
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise CosimError(f"building the FMUs into '{fmu_dir}' failed: "
@@ -134,7 +135,8 @@ def _run_all(tasks, jobs: int, progress: TaskProgress) -> dict:
     return runs
 
 
-def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool = True) -> dict:
+def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool = True,
+              overwrite: bool = False) -> dict:
     """Build the FMUs if needed, run the four paper scenarios and the two beyond the paper,
     write summary, table and figures; ``progress``: show each scenario done (a bar on a
     terminal, a line otherwise).
@@ -145,7 +147,6 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
         The content of ``summary.json``.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     # The slowest runs (the elasto-dynamic predictors) first, so that the pool ends together.
     order = sorted(ALL_STRATEGIES, key=lambda n: not n.startswith("elasto_dynamic"))
@@ -154,6 +155,7 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
     with TaskProgress(len(tasks), "reproduce", "scenario", enabled=progress) as bar:
         bar.note(f"checking the FMUs in {fmu_dir} (built when missing or stale)")
         ensure_fmus(fmu_dir)
+        claim_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir])
         bar.note(f"running {len(tasks)} scenarios, {jobs} at a time")
         runs = _run_all(tasks, jobs, bar)
 

@@ -3,7 +3,7 @@
 The client (this process) reads the study and the scenarios, draws the samples, checks them
 against the FMUs' model descriptions (:mod:`.plan`) and sends each worker the FMUs once, as
 bytes (``Client.scatter(..., broadcast=True)``). A worker writes each FMU once into a cache
-folder named by its SHA-256 (``<tmp>/cdpr-cosim-fmu-cache-<uid>/<sha256>/<file>``), so a
+folder named by its SHA-256 (:func:`fmu_cache_dir`: private to the user), so a
 cluster needs no shared file system, only this package installed. A sample runs in memory
 and returns its metrics; its series is written only with ``keep_results``. Each finished
 sample is appended to ``DIR/samples.csv`` at once (:mod:`.rows`); a rerun of the same study
@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import socket
+import stat
 import sys
 import tempfile
 import time
@@ -26,10 +27,10 @@ from pathlib import Path
 from ...core.errors import CosimError
 from ..results import integral_squared_winch_error
 from ..runner import Run, run_in_memory
+from ..outputs import check_output, claim_output, folder_owner
 from ..schema import Study, StudyError
 from .plan import FmuRef, Plan, Task, plan_study
 from .rows import FINAL, METRICS, SampleLog, SampleRow, read_rows
-from .samples import file_digest
 
 logger = logging.getLogger(__name__)
 
@@ -41,35 +42,87 @@ class StudyInterrupted(CosimError):
 
 
 # --- the worker side ---------------------------------------------------------------------------
-_LOCAL_FMUS: dict = {}
-
-
 def fmu_cache_dir() -> Path:
-    """This machine's cache of FMUs by content hash (one per user)."""
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    return Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
+    """This user's private cache of FMUs by content hash, created when missing.
 
-
-def local_fmu(ref: FmuRef, blob: bytes) -> str:
-    """Path of the FMU ``ref`` on this machine, written once from ``blob``.
+    ``$XDG_CACHE_HOME/cdpr-cosim/fmus`` (``~/.cache/cdpr-cosim/fmus`` by default); where the
+    home folder cannot be written, ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folder is created
+    with mode 0700; one that exists is used only when it is a real folder (not a link) owned by
+    this user that no one else may enter.
 
     Raises
     ------
     CosimError
-        If the bytes do not have the digest they were sent with.
+        If the folder is not private, naming its owner and mode.
     """
-    path = _LOCAL_FMUS.get(ref)
-    if path is not None and os.path.isfile(path):
-        return path
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folder = Path(base) / "cdpr-cosim" / "fmus"
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+    except OSError:  # no writable home (a service account): the temporary folder
+        uid = os.getuid() if hasattr(os, "getuid") else "user"
+        folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
+    try:
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    _check_private(folder)
+    return folder
+
+
+def _check_private(folder: Path) -> None:
+    info = os.lstat(folder)
+    if os.name == "nt":  # no POSIX owner and mode to check
+        return
+    problems = []
+    if not stat.S_ISDIR(info.st_mode):
+        problems.append("it is not a folder (a symbolic link or a file)")
+    if info.st_uid != os.getuid():
+        problems.append(f"it is owned by uid {info.st_uid}, not by you (uid {os.getuid()})")
+    if stat.S_IMODE(info.st_mode) & 0o077:
+        problems.append(f"mode {stat.S_IMODE(info.st_mode):o} lets others in")
+    if problems:
+        raise CosimError(f"FMU cache folder '{folder}' is not private: {'; '.join(problems)}; "
+                         "it must be a folder of yours with mode 700: remove it, or set "
+                         "XDG_CACHE_HOME to a folder of your own")
+
+
+def _read_checked(path: Path, digest: str) -> bool:
+    """Whether the file at ``path`` (opened once, no link followed) has SHA-256 ``digest``."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
+        return False
+    with os.fdopen(fd, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest() == digest
+
+
+def local_fmu(ref: FmuRef, blob: bytes) -> str:
+    """Path of the FMU ``ref`` in this user's cache (:func:`fmu_cache_dir`), written from
+    ``blob`` when missing.
+
+    The file's bytes are hashed at every call (each sample): a file that changed since it was
+    written is logged and written again from ``blob``, never used.
+
+    Raises
+    ------
+    CosimError
+        If the bytes do not have the digest they were sent with, or the cache is not private.
+    """
+    if hashlib.sha256(blob).hexdigest() != ref.digest:
+        raise CosimError(f"FMU '{ref.filename}' arrived damaged (SHA-256 is not {ref.digest})")
     target = fmu_cache_dir() / ref.digest / ref.filename
-    if not target.is_file() or file_digest(target) != ref.digest:
-        if hashlib.sha256(blob).hexdigest() != ref.digest:
-            raise CosimError(f"FMU '{ref.filename}' arrived damaged (SHA-256 is not {ref.digest})")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{ref.filename}.{os.getpid()}.tmp")
-        tmp.write_bytes(blob)
-        os.replace(tmp, target)  # atomic: another worker on this machine may write it too
-    _LOCAL_FMUS[ref] = str(target)
+    if _read_checked(target, ref.digest):
+        return str(target)
+    if target.exists() or target.is_symlink():
+        logger.warning("FMU cache file '%s' changed since it was written (its SHA-256 is not "
+                       "%s): writing it again", target, ref.digest)
+    target.parent.mkdir(mode=0o700, exist_ok=True)
+    tmp = target.with_name(f".{ref.filename}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "wb") as f:
+        f.write(blob)
+    os.replace(tmp, target)  # atomic: another worker on this machine may write it too
     return str(target)
 
 
@@ -327,21 +380,18 @@ def _missing(plan: Plan, csv_path: Path) -> list:
 
 
 def _run_tasks(plan: Plan, todo: list, engine, sink: _Progress) -> bool:
-    """Run ``todo`` on ``engine`` (a context, entered only when there is a task) into
-    ``sink``, and close the sink; True when interrupted."""
+    """Run ``todo`` on ``engine`` (open; None when there is no task) into ``sink``, and close
+    the sink; True when interrupted."""
     try:
         if todo:
-            with engine as open_engine:
-                open_engine.wait_for_workers()
-                sink.workers = open_engine.n_workers
-                blobs = open_engine.blobs(plan.files)
-                futures = {}
-                for t in todo:
-                    needed = {ref.digest: blobs[ref.digest] for ref in t.fmus.values()}
-                    key = f"cdpr-sample-{plan.fingerprint[:10]}-{t.scenario}-{t.sample}-{time.time_ns()}"
-                    futures[open_engine.submit(run_sample, t, needed, fmu_messages_wanted(),
-                                               key=key)] = t
-                open_engine.gather_as_completed(futures, sink)
+            sink.workers = engine.n_workers
+            blobs = engine.blobs(plan.files)
+            futures = {}
+            for t in todo:
+                needed = {ref.digest: blobs[ref.digest] for ref in t.fmus.values()}
+                key = f"cdpr-sample-{plan.fingerprint[:10]}-{t.scenario}-{t.sample}-{time.time_ns()}"
+                futures[engine.submit(run_sample, t, needed, fmu_messages_wanted(), key=key)] = t
+            engine.gather_as_completed(futures, sink)
     except KeyboardInterrupt:
         return True
     finally:
@@ -351,7 +401,8 @@ def _run_tasks(plan: Plan, todo: list, engine, sink: _Progress) -> bool:
 
 def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = None,
               workers: int | None = None, samples: int | None = None, progress: bool = True,
-              engine: Engine | None = None, keep_results: bool = False) -> dict:
+              engine: Engine | None = None, keep_results: bool = False,
+              overwrite: bool = False) -> dict:
     """Run every missing sample of every scenario; write samples.csv, summary, table, figures.
 
     Parameters
@@ -368,6 +419,10 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
     keep_results : bool
         Also write each sample's series to ``DIR/results/<scenario>/sample-<k>.csv``
         (written by the worker: ``DIR`` must be on a file system the workers share).
+    overwrite : bool
+        Claim ``out_dir`` even when it holds another command's results
+        (:func:`~..outputs.claim_output`); it is claimed once the study, the FMUs and the
+        cluster are checked.
 
     Returns
     -------
@@ -388,12 +443,19 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
     ensure_fmus(fmu_dir)
     plan = plan_study(study, fmu_dir, results_dir=out_dir / "results" if keep_results else None)
     planned = time.perf_counter()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _check_fingerprint(out_dir, plan, study)
     csv_path = out_dir / "samples.csv"
-    todo, context = _missing(plan, csv_path), engine_context(engine, scheduler, workers)
-    sink = _Progress(csv_path, plan, len(todo), progress, study.name)
-    interrupted = _run_tasks(plan, todo, context, sink)
+    check_output(out_dir, "study", overwrite, inputs=[study.source, *plan.files.values()])
+    resumed = folder_owner(out_dir) == "study" and csv_path.is_file()
+    todo = _missing(plan, csv_path) if resumed else list(plan.tasks)
+    context = engine_context(engine, scheduler, workers) if todo else contextlib.nullcontext()
+    with context as open_engine:
+        if open_engine is not None:
+            open_engine.wait_for_workers()  # the cluster is there: now the folder
+        claim_output(out_dir, "study", overwrite, inputs=[study.source, *plan.files.values()])
+        _check_fingerprint(out_dir, plan, study)
+        todo = _missing(plan, csv_path)
+        sink = _Progress(csv_path, plan, len(todo), progress, study.name)
+        interrupted = _run_tasks(plan, todo, open_engine, sink)
     ran = time.perf_counter()
     summary = write_report(study, plan, read_rows(csv_path), out_dir, wall_time_s=ran - started,
                            workers=sink.workers, scheduler=scheduler,
