@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from components.physics import params, pid, plant, reference
-from orchestrator.core.errors import InterfaceError
 from orchestrator.cdpr.results import Results
 from orchestrator.cdpr.runner import prepare, run_scenario
 from orchestrator.cdpr.schema import MODEL_GAINS, Scenario, ScenarioError, load_scenario, parse_scenario
@@ -493,13 +492,14 @@ def test_robot_table_sets_plant_and_reference(tmp_path, fmu_dir):
 
 def test_a_replacement_fmu_is_checked_against_its_role(tmp_path, fmu_dir):
     scen = parse_scenario({"fmus": {"pid": str(fmu_dir / "CdprPlant.fmu")}}, source="swap.toml")
-    with pytest.raises(InterfaceError) as err:
+    with pytest.raises(ScenarioError) as err:  # the file's key that chose the FMU, one line each
         prepare(scen, fmu_dir, tmp_path / "r.csv", progress=False)
     msg = str(err.value)
     assert len(err.value.problems) >= 15
     for needed in ("q_ref[1]", "zeta_ff[3]", "zeta_m[2]"):
         assert f"'{needed}'" in msg
     assert msg.count("role 'pid'") >= 15  # every mismatch, not the first only
+    assert all(p.startswith("swap.toml: [fmus] pid: ") for p in err.value.problems)
 
 
 @pytest.fixture(scope="module")
@@ -546,7 +546,7 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path, fmu_dir):
                  ["run", str(paper_scenario_dir() / "rigid.toml"), "--out", str(tmp_path),
                   "--fmus", str(tmp_path / "nowhere")]):
         proc = cli(*args)
-        assert proc.returncode == 1
+        assert proc.returncode == 2  # bad input: nothing ran
         assert proc.stderr.startswith("error: ") and proc.stderr.count("\n") == 1
         assert "Traceback" not in proc.stderr
 

@@ -23,9 +23,8 @@ def _build(args) -> int:
 
 
 def _run(args) -> int:
-    from .runner import run_scenario
-    from .schema import load_scenario
-    scenario = load_scenario(args.scenario)
+    from .runner import load_checked, run_scenario
+    scenario = load_checked(args.scenario, args.fmus)
     summary = run_scenario(scenario, args.out, args.fmus, progress=not args.quiet)
     metrics = summary.get("metrics", {})
     if summary["status"] != "completed":
@@ -54,8 +53,8 @@ def _reproduce(args) -> int:
 
 def _export(args) -> int:
     from .export import export
-    from .schema import load_scenario
-    scenario = load_scenario(args.scenario)
+    from .runner import load_checked
+    scenario = load_checked(args.scenario, args.fmus)
     written = export(scenario, args.out, args.fmus)
     print(f"wrote {written['ssp']} and {written['osp']}")
     if scenario.simulation.algorithm != "jacobi":
@@ -187,6 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description=DESCRIPTION)
     add_arguments(p)
     p.set_defaults(func=_check)
+    for command in sub.choices.values():  # where the error hint tells users to add it
+        command.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
+                             help="show a traceback on errors (as before the command)")
     return parser
 
 
@@ -204,7 +206,7 @@ def main(argv=None) -> int:
             raise
         for line in str(exc).splitlines() or [""]:  # a file with several problems: one line each
             print(f"error: {line}", file=sys.stderr)
-        return 1
+        return getattr(exc, "exit_status", 1)
     except OSError as exc:  # a file or folder the user named cannot be used
         if args.traceback:
             raise

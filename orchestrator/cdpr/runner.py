@@ -7,6 +7,7 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from fmpy import read_model_description
 
@@ -14,10 +15,11 @@ from ..core.algorithms import ALGORITHMS
 from ..core.errors import CosimError
 from ..core.execution import Execution, Outcome
 from ..core.observers import CsvRecorder, ProgressObserver, TimeSeriesObserver
+from ..core.system import check_connections, check_interface
 from .results import Results, error_metrics
 from .roles import cdpr_system
-from .scenario import fmu_parameters, recorded_variables
-from .schema import Scenario
+from .scenario import scenario_parameters, scenario_record
+from .schema import Problems, Scenario, read_scenario
 
 logger = logging.getLogger(__name__)
 
@@ -26,33 +28,140 @@ DEFAULT_FMU_FILES = {"reference": "CdprReference.fmu", "pid": "CdprPid.fmu", "pl
                      "estimator": "CdprEstimator.fmu"}
 
 
-def resolve_fmus(scenario: Scenario, fmu_dir) -> dict:
+def _fmu_key(scenario: Scenario, role: str, path) -> str:
+    """Where a problem of the FMU of ``role`` is: the key that chose it, or our FMU."""
+    return f"[fmus] {role}" if role in scenario.fmus else f"FMU '{path}' ({role})"
+
+
+def find_fmus(scenario: Scenario, fmu_dir, problems: Problems) -> dict:
     """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir`` (the plant: the one
-    its [plant] fmu names; ``fmu_dir`` None: the scenario must name every role's FMU)."""
+    its [plant] fmu names; ``fmu_dir`` None: the scenario must name every role's FMU); every
+    FMU that is not there is noted in ``problems`` and left out."""
     out = {}
     files = {**DEFAULT_FMU_FILES, "plant": f"{scenario.plant_fmu}.fmu"}
+    defaults = [r for r in scenario.roles if r not in scenario.fmus]
+    if defaults and fmu_dir is not None and not Path(fmu_dir).is_dir():
+        problems.add(f"--fmus {fmu_dir}", f"no such folder, and the FMUs of {', '.join(defaults)} "
+                     "are ours from it (run 'cdpr-cosim build' first, or name them in [fmus])")
+        defaults = []
     for role in scenario.roles:
         given = scenario.fmus.get(role)
         if given is None and fmu_dir is None:
-            raise CosimError(f"{scenario.source}: no FMU given for '{role}'")
+            problems.add(f"[fmus] {role}", "missing: no folder of our FMUs is given, so the "
+                         "scenario must name the FMU of every role")
+            continue
+        if given is None and role not in defaults:
+            continue
         path = Path(given if given is not None else Path(fmu_dir) / files[role])
         if not path.is_file():
-            hint = " (run 'cdpr-cosim build' first)" if given is None else ""
-            raise CosimError(f"{scenario.source}: FMU for '{role}' not found at '{path}'{hint}")
+            why = ("not found (a path in [fmus] is relative to the scenario file)" if given
+                   is not None else "not found (run 'cdpr-cosim build' first)")
+            problems.add(_fmu_key(scenario, role, path), f"FMU for '{role}' {why}: '{path}'")
+            continue
         out[role] = str(path)
+    return out
+
+
+def resolve_fmus(scenario: Scenario, fmu_dir) -> dict:
+    """Role -> FMU path (:func:`find_fmus`).
+
+    Raises
+    ------
+    ScenarioError
+        Naming every FMU that is not there.
+    """
+    problems = Problems(scenario.source)
+    out = find_fmus(scenario, fmu_dir, problems)
+    problems.raise_if_any()
+    return out
+
+
+def _model_variables(path, role: str) -> dict:
+    try:
+        md = read_model_description(path)
+    except Exception as exc:  # fmpy raises assorted types for a broken archive
+        raise CosimError(f"FMU '{path}' for '{role}' cannot be read: "
+                         f"{' '.join(str(exc).split()) or type(exc).__name__}") from exc
+    return {v.name: v for v in md.modelVariables}
+
+
+def read_variables(fmus: dict, problems: Problems, keys: dict) -> dict:
+    """Instance -> {variable name: fmpy ScalarVariable} of each FMU that can be read; each
+    that cannot is noted in ``problems`` under ``keys[role]`` and left out."""
+    out = {}
+    for role, path in fmus.items():
+        try:
+            out[role] = _model_variables(path, role)
+        except CosimError as exc:
+            problems.add(keys[role], str(exc))
     return out
 
 
 def variables_of(fmus: dict) -> dict:
     """Instance -> {variable name: fmpy ScalarVariable}, read from each FMU's model description."""
-    out = {}
-    for role, path in fmus.items():
-        try:
-            md = read_model_description(path)
-        except Exception as exc:  # fmpy raises assorted types for a broken archive
-            raise CosimError(f"FMU '{path}' for '{role}' cannot be read: {exc}") from exc
-        out[role] = {v.name: v for v in md.modelVariables}
-    return out
+    return {role: _model_variables(path, role) for role, path in fmus.items()}
+
+
+def system_problems(scenario: Scenario, fmus: dict, variables: dict, problems: Problems) -> None:
+    """Note every way in which the FMUs miss their roles: for each FMU a head line under the
+    key that chose it, then one line per missing or mismatched variable; then every
+    connection between FMUs that fit their roles whose ends differ."""
+    system = cdpr_system(fmus)
+    misfits = set()
+    for role, (label, ports) in system.interfaces.items():
+        if role not in variables:
+            continue
+        key = _fmu_key(scenario, role, fmus[role])
+        lines = check_interface(label, ports, variables[role], key)
+        if lines:
+            misfits.add(role)
+            problems.add(key, f"'{fmus[role]}' does not fit {label}: {len(lines)} problems, "
+                         "one a line:")
+            problems.extend(f"{problems.source}: {line}" for line in lines)
+    fitting = {r: v for r, v in variables.items() if r not in misfits}
+    for connections, at_init in ((system.connections, False), (system.init_couplings, True)):
+        among = [c for c in connections if {c.source, c.target} <= set(fitting)]
+        for line in check_connections(among, fitting, at_init=at_init):
+            problems.add("[fmus]", line)
+
+
+class Resolved(NamedTuple):
+    """A scenario against its FMUs: what a run of it needs."""
+
+    fmus: dict  # role -> FMU path
+    variables: dict  # role -> {name: fmpy ScalarVariable}
+    parameters: dict  # role -> {FMI name: value}
+    record: list  # (instance, variable) recorded
+
+
+def resolve(scenario: Scenario, fmu_dir, problems: Problems) -> Resolved:
+    """Check the scenario against the FMUs it names, noting every problem in ``problems``:
+    FMUs not there or unreadable, FMUs that miss their roles, parameters the FMUs do not have
+    or take, variables to record, the reference model. What cannot be checked (an FMU that is
+    missing) is left out."""
+    fmus = find_fmus(scenario, fmu_dir, problems)
+    keys = {r: _fmu_key(scenario, r, p) for r, p in fmus.items()}
+    variables = read_variables(fmus, problems, keys)
+    system_problems(scenario, fmus, variables, problems)
+    parameters = scenario_parameters(scenario, variables, problems)
+    record = scenario_record(scenario, variables, problems)
+    return Resolved(fmus, variables, parameters, record)
+
+
+def load_checked(path, fmu_dir) -> Scenario:
+    """Read a scenario file and check it against the FMUs it names (:func:`resolve`).
+
+    Raises
+    ------
+    ScenarioError
+        With every problem of the file and of its FMUs, one a line, in one go.
+    """
+    problems = Problems(str(path))
+    scenario = read_scenario(path, problems)
+    if scenario is not None:
+        resolve(scenario, fmu_dir, problems)
+    problems.raise_if_any()
+    return scenario
 
 
 def prepare(scenario: Scenario, fmu_dir, out_csv=None, progress: bool = True,
@@ -65,17 +174,17 @@ def prepare(scenario: Scenario, fmu_dir, out_csv=None, progress: bool = True,
 
     Raises
     ------
-    InterfaceError
-        Listing every role and connection mismatch, before anything is instantiated.
     ScenarioError
-        Listing every parameter or recorded variable the FMUs do not have or take.
+        Listing every FMU that is missing or misses its role, and every parameter or recorded
+        variable the FMUs do not have or take (:func:`resolve`), before anything is instantiated.
     """
-    fmus = resolve_fmus(scenario, fmu_dir)
-    variables = variables_of(fmus)
-    parameters = fmu_parameters(scenario, variables)
+    problems = Problems(scenario.source)
+    resolved = resolve(scenario, fmu_dir, problems)
+    problems.raise_if_any()
+    fmus, variables, parameters = resolved.fmus, resolved.variables, resolved.parameters
     observers = []
     if in_memory or out_csv is not None:
-        record = recorded_variables(scenario, variables)
+        record = resolved.record
         observers += [TimeSeriesObserver(record)] if in_memory else []
         observers += [CsvRecorder(out_csv, record)] if out_csv is not None else []
     if progress:

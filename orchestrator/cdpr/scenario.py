@@ -11,7 +11,8 @@ from .roles import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS
 from .schema import GAIN_KEYS, Problems, Scenario, Sensing
 
 __all__ = ["DEFAULT_RECORD", "OPTIONAL_RECORD", "Scenario", "check_reference_model",
-           "enumeration_items", "fmu_parameters", "recorded_variables"]
+           "enumeration_items", "fmu_parameters", "recorded_variables", "scenario_parameters",
+           "scenario_record"]
 
 #: Variables always recorded: what the paper's figures need (all part of the role interfaces).
 DEFAULT_RECORD = tuple(
@@ -66,7 +67,9 @@ def enumeration_items(var) -> dict[str, int]:
 def _reference_model(scenario: Scenario, variables_of: dict, problems: Problems):
     """The value of the reference FMU's ``model`` for the scenario's reference model name."""
     inst, name = MODEL_VARIABLE
-    var = variables_of.get(inst, {}).get(name)
+    if inst not in variables_of:  # its FMU is missing: noted where it is looked for
+        return None
+    var = variables_of[inst].get(name)
     where, model = "[controller] reference_model", scenario.controller.reference_model
     items = enumeration_items(var)
     if var is None:
@@ -82,12 +85,15 @@ def _reference_model(scenario: Scenario, variables_of: dict, problems: Problems)
     return items.get(model)
 
 
-def check_reference_model(scenario: Scenario, variables_of: dict) -> None:
+def check_reference_model(scenario: Scenario, variables_of: dict,
+                          problems: Problems | None = None) -> None:
     """Raise :class:`~.schema.ScenarioError` if the scenario's reference model is not an item
-    of the reference FMU's Enumeration (what :func:`fmu_parameters` also checks)."""
-    problems = Problems(scenario.source)
-    _reference_model(scenario, variables_of, problems)
-    problems.raise_if_any()
+    of the reference FMU's Enumeration (what :func:`fmu_parameters` also checks); with
+    ``problems``, note it there instead."""
+    own = Problems(scenario.source) if problems is None else problems
+    _reference_model(scenario, variables_of, own)
+    if problems is None:
+        own.raise_if_any()
 
 
 def _controller_values(scenario: Scenario, variables_of: dict, out: dict, problems: Problems):
@@ -115,7 +121,7 @@ def _robot_values(scenario: Scenario, variables_of: dict, out: dict, problems: P
                 if name in variables_of.get(inst, {}) and (inst, name) not in coupled]
         for inst in hits:
             out[inst][name] = value
-        if not hits:
+        if not hits and {"reference", "plant"} <= set(variables_of):
             problems.add(f"[robot] {name}", "no FMU has a parameter of this name; the robot "
                          "table sets parameters of the reference and plant FMUs")
 
@@ -202,6 +208,14 @@ def fmu_parameters(scenario: Scenario, variables_of: dict) -> dict:
         reference FMU's Enumeration.
     """
     problems = Problems(scenario.source)
+    out = scenario_parameters(scenario, variables_of, problems)
+    problems.raise_if_any()
+    return out
+
+
+def scenario_parameters(scenario: Scenario, variables_of: dict, problems: Problems) -> dict:
+    """:func:`fmu_parameters`, every problem noted in ``problems``; the parameters of an
+    instance missing from ``variables_of`` (its FMU could not be read) are not checked."""
     out = {inst: {} for inst in scenario.roles}
     _controller_values(scenario, variables_of, out, problems)
     _robot_values(scenario, variables_of, out, problems)
@@ -210,11 +224,23 @@ def fmu_parameters(scenario: Scenario, variables_of: dict) -> dict:
     _parameter_values(scenario, out, problems)
     for inst, table in out.items():
         for name, value in table.items():
-            problem = _setting_problem(variables_of.get(inst, {}), inst, name, value)
+            if inst not in variables_of:
+                continue
+            problem = _setting_problem(variables_of[inst], inst, name, value)
             if problem is not None:
-                problems.add(f"parameter '{inst}.{name}'", problem)
-    problems.raise_if_any()
+                problems.add(_parameter_key(scenario, inst, name), problem)
     return out
+
+
+def _parameter_key(scenario: Scenario, inst: str, name: str) -> str:
+    """The table and key that set ``inst.name``."""
+    if name in scenario.parameters.get(inst, {}):
+        return f"[parameters.{inst}] {name}"
+    if inst == "estimator" and scenario.estimator is not None and name in scenario.estimator.settings:
+        return f"[estimator] {name}"
+    if name in scenario.robot and inst in ("reference", "plant"):
+        return f"[robot] {name}"
+    return f"parameter '{inst}.{name}'"
 
 
 def recorded_variables(scenario: Scenario, variables_of: dict) -> list[tuple[str, str]]:
@@ -226,10 +252,20 @@ def recorded_variables(scenario: Scenario, variables_of: dict) -> list[tuple[str
         For every variable the scenario asks for that does not exist or is not Real.
     """
     problems = Problems(scenario.source)
+    out = scenario_record(scenario, variables_of, problems)
+    problems.raise_if_any()
+    return out
+
+
+def scenario_record(scenario: Scenario, variables_of: dict, problems: Problems) -> list:
+    """:func:`recorded_variables`, every problem noted in ``problems``; a variable of an
+    instance missing from ``variables_of`` (its FMU could not be read) is not checked."""
     out = list(DEFAULT_RECORD)
     out += [(i, n) for i, n in OPTIONAL_RECORD if n in variables_of.get(i, {})]
     for inst, name in scenario.simulation.record:
-        var = variables_of.get(inst, {}).get(name)
+        if inst not in variables_of:
+            continue
+        var = variables_of[inst].get(name)
         if var is None:
             problems.add("[simulation] record", f"FMU instance '{inst}' has no variable '{name}'")
         elif var.type != "Real":
@@ -237,5 +273,4 @@ def recorded_variables(scenario: Scenario, variables_of: dict) -> list[tuple[str
                          f"'{inst}.{name}' is {var.type}; only Real variables can be recorded")
         elif (inst, name) not in out:
             out.append((inst, name))
-    problems.raise_if_any()
     return out

@@ -130,7 +130,11 @@ class ScenarioError(CosimError):
     ----------
     problems : list of str
         Every problem found, each naming the file, the key and what is allowed.
+    exit_status : int
+        The command's exit status: 2, bad input (nothing ran), as for a bad option.
     """
+
+    exit_status = 2
 
     def __init__(self, *problems: str):
         self.problems = list(problems)
@@ -147,19 +151,31 @@ def read_toml(path: Path, kind: str, error: type[Exception]) -> dict:
     ``kind`` names the file in the message ("scenario", "study").
     """
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as exc:
         raise error(f"{path}: cannot read the {kind} file: {exc.strerror}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise error(f"{path}: line {line}: byte 0x{data[exc.start]:02x} is not UTF-8 text; a "
+                    f"{kind} file is TOML, which is UTF-8") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML: {exc}") from None
 
 
-def _load(path, parse: Callable, kind: str, error: type[Exception]):
-    """``parse`` of the TOML file ``path``, its folder the base of the paths in it."""
+def _read(path, build: Callable, kind: str, problems: "Problems"):
+    """``build(data, problems, source, base_dir)`` of the TOML file ``path``, its folder the
+    base of the paths in it; None (the reason in ``problems``) when it cannot be read."""
     path = Path(path)
-    return parse(read_toml(path, kind, error), source=str(path), base_dir=path.parent)
+    try:
+        data = read_toml(path, kind, problems.error)
+    except ScenarioError as exc:
+        problems.extend(exc.problems)
+        return None
+    return build(data, problems, source=str(path), base_dir=path.parent)
 
 
 # --- checking values -----------------------------------------------------------------------
@@ -245,6 +261,10 @@ class Problems:
 
     def add(self, where: str, message: str) -> None:
         self.lines.append(f"{self.source}: {where}: {message}")
+
+    def extend(self, lines) -> None:
+        """Add problems that already name their file (``file: where: what``)."""
+        self.lines.extend(lines)
 
     def raise_if_any(self) -> None:
         if self.lines:
@@ -457,8 +477,15 @@ class Simulation:
     @classmethod
     def from_table(cls, table: Table) -> "Simulation":
         sim = cls(**{k: table.read(k, check, getattr(cls, k)) for k, check in cls.CHECKS.items()})
-        if table.ok("start_time", "stop_time", "step_size"):
+        # Each check runs when the keys it compares are good, whatever is wrong elsewhere.
+        times_ok = table.ok("start_time", "stop_time")
+        if times_ok and not sim.stop_time > sim.start_time:
+            table.fail("stop_time", f"{sim.stop_time!r} s is not allowed; it must be > "
+                       f"start_time = {sim.start_time!r} s")
+        elif times_ok and table.ok("step_size"):
             sim._check_grid(table)
+        if table.ok("step_size", "start_time", "time_grid"):
+            sim._check_nanoseconds(table)
         if table.ok("algorithm", "initial_inputs") and sim.initial_inputs != "resolved" \
                 and sim.algorithm != "jacobi":
             table.fail("initial_inputs", f"only the jacobi algorithm takes '{sim.initial_inputs}'; "
@@ -472,7 +499,9 @@ class Simulation:
             return table.fail("stop_time", str(exc))
         if n > 10**9:
             table.fail("step_size", f"{n} steps of {self.step_size!r} s is more than 1e9 steps")
-        if self.time_grid != "nanoseconds" or not table.ok("time_grid"):
+
+    def _check_nanoseconds(self, table: Table) -> None:
+        if self.time_grid != "nanoseconds":
             return
         for key in ("step_size", "start_time"):
             value = getattr(self, key)
@@ -586,6 +615,15 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
         With every problem, each naming the file, the key and what is allowed.
     """
     problems = Problems(source)
+    scenario = build_scenario(data, problems, source, base_dir)
+    problems.raise_if_any()
+    return scenario
+
+
+def build_scenario(data: dict, problems: Problems, source: str = "<memory>",
+                   base_dir: Path | None = None) -> Scenario:
+    """The :class:`Scenario` of parsed TOML, every problem noted in ``problems``: a value
+    that is bad is left at its default, so that what depends on the FMUs can still be checked."""
     top = Table(problems, "top level", data, SCENARIO_TABLES)
     default_name = Path(source).stem if source != "<memory>" else "scenario"
     meta = ScenarioSection.from_table(top.sub("scenario", ScenarioSection.KEYS), default_name)
@@ -607,7 +645,6 @@ def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None =
     for where, table in (("[fmus] estimator", fmus), ("[parameters.estimator]", parameters)):
         if estimator is None and "estimator" in table:
             problems.add(where, "the scenario has no [estimator] table, so no estimator runs")
-    problems.raise_if_any()
     return Scenario(name=meta.name, description=meta.description, fmus=fmus,
                     plant_fmu=plant_fmu or PLANT_FMUS[0], controller=controller,
                     simulation=simulation, robot=robot_values, parameters=parameters,
@@ -622,7 +659,16 @@ def load_scenario(path) -> Scenario:
     ScenarioError
         If the file is missing, is not valid TOML, or has bad keys or values.
     """
-    return _load(path, parse_scenario, "scenario", ScenarioError)
+    problems = Problems(str(path))
+    scenario = read_scenario(path, problems)
+    problems.raise_if_any()
+    return scenario
+
+
+def read_scenario(path, problems: Problems) -> Scenario | None:
+    """The scenario of a file, its problems noted in ``problems`` (:func:`build_scenario`);
+    None when the file cannot be read or is not TOML."""
+    return _read(path, build_scenario, "scenario", problems)
 
 
 # --- study files ---------------------------------------------------------------------------
@@ -790,8 +836,10 @@ class StudySection:
         seed = table.read("seed", whole, 0)
         if samples < 1:
             table.fail("samples", f"{samples} is not allowed; it must be >= 1")
+            samples = 1
         if seed < 0:
             table.fail("seed", f"{seed} is not allowed; it must be >= 0")
+            seed = 0
         return cls(name=table.read("name", text, default_name),
                    description=table.read("description", text, ""),
                    scenarios=_scenario_files(table, base_dir), samples=samples, seed=seed)
@@ -925,10 +973,19 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
         With every problem, each naming the file, the key, the value and what is allowed.
     """
     problems = Problems(source, StudyError)
+    study = build_study(data, problems, source, base_dir)
+    problems.raise_if_any()
+    return study
+
+
+def build_study(data: dict, problems: Problems, source: str = "<memory>",
+                base_dir: Path | None = None) -> Study | None:
+    """The :class:`Study` of parsed TOML, every problem noted in ``problems`` (a bad value
+    left at its default or out); None without a [study] table."""
     top = Table(problems, "top level", data, STUDY_TABLES)
     if not isinstance(data.get("study"), dict):
         problems.add("[study]", "missing; it must name the scenarios to compare")
-        problems.raise_if_any()
+        return None
     default_name = Path(source).stem if source != "<memory>" else "study"
     meta = StudySection.from_table(top.sub("study", StudySection.KEYS), default_name, base_dir)
     overrides = {table: _overrides(top.sub(table, checks), checks) for table, checks
@@ -942,7 +999,6 @@ def parse_study(data: dict, source: str = "<memory>", base_dir: Path | None = No
     if not any(v.random for v in vary) and meta.samples > 1:
         problems.add("[study] samples", f"{meta.samples}: the study draws nothing at random "
                      "(grids only), so leave 'samples' out: every grid point is run once")
-    problems.raise_if_any()
     return Study(name=meta.name, description=meta.description, scenarios=meta.scenarios,
                  samples=meta.samples, seed=meta.seed, simulation=overrides["simulation"],
                  sensing=overrides["sensing"], plant=overrides["plant"], robot=robot_overrides,
@@ -957,7 +1013,16 @@ def load_study(path) -> Study:
     StudyError
         If the file is missing, is not valid TOML, or has bad keys or values.
     """
-    return _load(path, parse_study, "study", StudyError)
+    problems = Problems(str(path), StudyError)
+    study = read_study(path, problems)
+    problems.raise_if_any()
+    return study
+
+
+def read_study(path, problems: Problems) -> Study | None:
+    """The study of a file, its problems noted in ``problems`` (:func:`build_study`); None
+    when the file cannot be read, is not TOML or has no [study] table."""
+    return _read(path, build_study, "study", problems)
 
 
 # --- calibration: the [calibration] table of studies, pose files, parameter files ---------------

@@ -63,8 +63,8 @@ def _sigterm_as_interrupt():
 
 def study_command(args) -> int:
     from .engine import run_study
-    from ..schema import load_study
-    study = load_study(args.study)
+    from .plan import check_study
+    study = check_study(args.study, args.fmus)
     _sigterm_as_interrupt()
     summary = run_study(study, args.out, args.fmus, scheduler=args.scheduler,
                         workers=args.workers, samples=args.samples, progress=not args.quiet,

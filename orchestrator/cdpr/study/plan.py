@@ -5,10 +5,9 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..runner import resolve_fmus, variables_of
-from ..scenario import check_reference_model, fmu_parameters
-from ..schema import (Problems, Scenario, ScenarioError, Study, StudyError, parse_scenario,
-                      read_toml)
+from ..runner import find_fmus, read_variables, system_problems
+from ..scenario import check_reference_model, scenario_parameters, scenario_record
+from ..schema import Problems, Scenario, Study, StudyError, build_scenario, read_study, read_toml
 from .rows import TAIL_COLUMNS
 from .samples import canonical_digest, file_digest, sample_values
 
@@ -99,23 +98,37 @@ class _Base:
     digests: dict
 
 
-def _base(study: Study, path: str, fmu_dir) -> _Base:
+def _scenario_problems(problems: Problems, where: str, scenario_problems: Problems) -> None:
+    """The problems of a scenario of the study, each under the study file and ``where``."""
+    problems.extend(f"{problems.source}: {where}: {p}" for p in scenario_problems.lines)
+
+
+def _base(study: Study, path: str, fmu_dir, problems: Problems) -> _Base | None:
+    """The scenario as the study changes it, checked against its FMUs; None (the reasons in
+    ``problems``) when it has problems."""
     src = study.source
     try:
         data = read_toml(Path(path), "scenario", StudyError)
     except StudyError as exc:
-        raise StudyError(f"{src}: [study] scenarios: {exc}") from None
+        problems.extend(f"{src}: [study] scenarios: {p}" for p in exc.problems)
+        return None
     for table, overrides in (("simulation", study.simulation), ("sensing", study.sensing),
                              ("plant", study.plant), ("robot", study.robot)):
         if overrides:
             data[table] = {**data.get(table, {}), **overrides}
-    try:
-        base = parse_scenario(data, source=path, base_dir=Path(path).parent)
-    except ScenarioError as exc:
-        raise StudyError(*(f"{src}: [study] scenarios / [simulation] / [sensing] / [plant] / "
-                           f"[robot]: {p}" for p in exc.problems)) from None
-    fmus = resolve_fmus(base, fmu_dir)
-    return _Base(path, data, base, fmus, variables_of(fmus),
+    own = Problems(path)
+    base = build_scenario(data, own, source=path, base_dir=Path(path).parent)
+    _scenario_problems(problems, "[study] scenarios / [simulation] / [sensing] / [plant] / "
+                       "[robot]", own)
+    checked = Problems(path)
+    fmus = find_fmus(base, fmu_dir, checked)
+    variables = read_variables(fmus, checked, {r: f"FMU '{p}' ({r})" for r, p in fmus.items()})
+    system_problems(base, fmus, variables, checked)
+    scenario_record(base, variables, checked)
+    _scenario_problems(problems, "[study] scenarios", checked)
+    if own.lines or checked.lines:
+        return None
+    return _Base(path, data, base, fmus, variables,
                  {role: file_digest(p) for role, p in fmus.items()})
 
 
@@ -135,6 +148,9 @@ def _vary_problem(v, base: _Base) -> str | None:
     """Why the FMU cannot take the varied parameter ``v``, or None."""
     if v.target == "controller":
         return None
+    if v.target not in base.variables:
+        return (f"'{v.column}': scenario '{base.scenario.name}' has no {v.target} FMU "
+                "(the estimator runs only with an [estimator] table)")
     variables = base.variables[v.target]
     var = variables.get(v.name)
     if var is None:
@@ -147,25 +163,27 @@ def _vary_problem(v, base: _Base) -> str | None:
     return None
 
 
-def _nominals(study: Study, base: _Base) -> dict:
-    """Column -> nominal value of every random draw, checking every varied parameter.
-
-    Raises
-    ------
-    StudyError
-        With every varied parameter the FMU does not have or cannot draw.
-    """
-    problems, out = Problems(study.source, StudyError), {}
+def _nominals(study: Study, base: _Base, problems: Problems) -> dict | None:
+    """Column -> nominal value of every random draw, checking every varied parameter; None
+    when one cannot be drawn (noted in ``problems``: the FMU does not have it, gives no value
+    to vary around, or a relative spread of a nominal value 0)."""
+    out, ok = {}, True
     for v in study.vary:
         problem = _vary_problem(v, base)
         if problem is None and v.random:
             out[v.column] = _nominal(v, base)
-            if out[v.column] is None:
+            nominal = out[v.column]
+            if nominal is None:
                 problem = f"{v.column}: the FMU gives no start value to vary around"
+            elif v.relative and 0.0 in (nominal if isinstance(nominal, tuple) else (nominal,)):
+                problems.add(f"[[vary]] {v.entry} relative", f"'{v.column}': nominal is 0 (in "
+                             f"scenario '{base.scenario.name}'), so a relative spread leaves it "
+                             "0: use absolute (in the parameter's SI unit)")
+                ok = False
         if problem is not None:
             problems.add(f"[[vary]] {v.entry} parameter", problem)
-    problems.raise_if_any()
-    return out
+            ok = False
+    return out if ok else None
 
 
 def _with_values(data: dict, values: dict) -> dict:
@@ -190,20 +208,22 @@ def results_file(results_dir: Path, scenario: str, sample: int) -> str:
     return str(Path(results_dir).resolve() / folder / f"sample-{sample}.csv")
 
 
-def _tasks(study: Study, base: _Base, measures: tuple, results_dir) -> list:
-    nominal = _nominals(study, base)
+def _tasks(study: Study, base: _Base, measures: tuple, results_dir, problems: Problems) -> list:
+    nominal = _nominals(study, base, problems)
+    if nominal is None:
+        return []
     refs = {role: FmuRef(base.digests[role], Path(p).name) for role, p in base.fmus.items()}
     name, tasks = base.scenario.name, []
     for k in range(study.n_samples()):
         values = sample_values(study, k, nominal)
-        try:
-            run = parse_scenario(_with_values(base.data, values), base_dir=Path(base.path).parent,
-                                 source=f"{base.path} (sample {k} of study {study.source})")
-            check_reference_model(run, base.variables)
-            if k == 0:  # every sample sets the same keys: check their names once, here
-                fmu_parameters(run, base.variables)
-        except ScenarioError as exc:
-            raise StudyError(*(f"{study.source}: [[vary]]: {p}" for p in exc.problems)) from None
+        own = Problems(f"{base.path} (sample {k} of study {study.source})")
+        run = build_scenario(_with_values(base.data, values), own, base_dir=Path(base.path).parent,
+                             source=own.source)
+        if not own.lines:  # every sample sets the same keys: check their names once, here
+            (scenario_parameters if k == 0 else check_reference_model)(run, base.variables, own)
+        if own.lines:  # the first sample that fails says why; the others would repeat it
+            _scenario_problems(problems, "[[vary]]", own)
+            return []
         csv_path = results_file(results_dir, name, k) if results_dir is not None else None
         tasks.append(Task(sample=k, scenario=name, sample_scenario=run, values=values, fmus=refs,
                           measures=tuple(measures), results_csv=csv_path,
@@ -220,18 +240,51 @@ def plan_study(study: Study, fmu_dir, measures=(), results_dir=None) -> Plan:
     Raises
     ------
     StudyError
-        A varied parameter the FMU does not have or cannot take, naming the study file and the
-        ``[[vary]]`` entry; a scenario that does not load, naming both files.
+        With every problem in one go (:func:`plan_problems`).
     """
+    problems = Problems(study.source, StudyError)
+    plan = plan_problems(study, fmu_dir, problems, measures, results_dir)
+    problems.raise_if_any()
+    return plan
+
+
+def check_study(path, fmu_dir) -> Study:
+    """Read a study file and check it against its scenarios and their FMUs, in one go.
+
+    Raises
+    ------
+    StudyError
+        With every problem of the file, of its scenarios and of their FMUs, one a line.
+    """
+    from ..reproduce import ensure_fmus
+    problems = Problems(str(path), StudyError)
+    study = read_study(path, problems)
+    if study is not None:
+        ensure_fmus(fmu_dir)  # as the study will: ours are built when missing
+        plan_problems(study, fmu_dir, problems)
+    problems.raise_if_any()
+    return study
+
+
+def plan_problems(study: Study, fmu_dir, problems: Problems, measures=(),
+                  results_dir=None) -> Plan:
+    """:func:`plan_study`, every problem noted in ``problems`` (a varied parameter the FMU
+    does not have or cannot take, naming the study file and the ``[[vary]]`` entry; a
+    scenario that does not load or whose FMUs miss their roles, naming both files); what has
+    a problem is left out of the plan."""
     bases = {}
     for path in study.scenarios:
-        base = _base(study, path, fmu_dir)
+        base = _base(study, path, fmu_dir, problems)
+        if base is None:
+            continue
         name = base.scenario.name
         if name in bases:
-            raise StudyError(f"{study.source}: [study] scenarios: two scenarios are named "
-                             f"'{name}' ({bases[name].path} and {path}); names must differ")
+            problems.add("[study] scenarios", f"two scenarios are named '{name}' "
+                         f"({bases[name].path} and {path}); names must differ")
+            continue
         bases[name] = base
-    by_scenario = {name: _tasks(study, b, measures, results_dir) for name, b in bases.items()}
+    by_scenario = {name: _tasks(study, b, measures, results_dir, problems)
+                   for name, b in bases.items()}
     parts = {"study": canonical_digest(study.definition()),
              "scenarios": {name: file_digest(b.path) for name, b in bases.items()},
              "fmus": {name: b.digests for name, b in bases.items()}}

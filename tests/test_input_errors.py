@@ -1,0 +1,119 @@
+"""Every bad input gets one clear answer, all at once (issue 27, items 9 and 10).
+
+A file's problems, those of its own keys and those only its FMUs can tell, come in one run,
+one line each, naming the file and the [table] key; no input the user controls ends in an
+internal error.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from orchestrator.cdpr.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+RIGID = REPO / "scenarios" / "paper" / "rigid.toml"
+
+#: Eleven mistakes of a scenario file: (the text, the [table] key of its line, what it says).
+SCENARIO_MISTAKES = [
+    ('[scenario]\nname = 7\n', "[scenario] name", "expected a string"),
+    ('colour = "red"\n', "[scenario]", "unknown key 'colour'"),
+    ('[controller]\nreference_model = "rigidd"\nkp = 1.0\nki = 1.0\nkd = 1.0\n',
+     "[controller] reference_model", "'rigidd' is not an item of the Enumeration"),
+    ('[simulation]\nstart_time = 1.0\nstop_time = 0.5\n', "[simulation] stop_time",
+     "must be > start_time = 1.0 s"),
+    ('step_size = -1e-3\n', "[simulation] step_size", "it must be > 0"),
+    ('algorithm = "euler"\n', "[simulation] algorithm", "allowed values: gauss-seidel, jacobi"),
+    ('[fmus]\npid = "missing.fmu"\n', "[fmus] pid", "not found"),
+    ('[parameters.plant]\nfrobnicate = 1.0\n', "[parameters.plant] frobnicate",
+     "FMU instance 'plant' has no variable 'frobnicate'"),
+    ('[parameters.reference]\n"Kp[1]" = 2.0\n', "[parameters.reference] Kp[1]",
+     "is set by [controller] kp, ki, kd"),
+    ('[sensing]\nencoder_counts = -5\n', "[sensing] encoder_counts", "it must be >= 0"),
+    ('[estimator]\nforgetting = 2.0\n', "[estimator] forgetting", "it must be in (0, 1]"),
+]
+
+
+def _errors(capsys) -> list[str]:
+    return capsys.readouterr().err.strip().splitlines()
+
+
+def _one_line_each(lines: list[str], path: Path, expected) -> None:
+    """Each expected problem is exactly one line ``error: file: [table] key: what``."""
+    assert all(line.startswith(f"error: {path}: ") for line in lines), lines
+    for where, what in expected:
+        hits = [line for line in lines if line.startswith(f"error: {path}: {where}: ") and what in line]
+        assert len(hits) == 1, (where, what, lines)
+    assert len(lines) == len(expected), lines
+
+
+def test_eleven_mistakes_of_a_scenario_come_in_one_run(tmp_path, fmu_dir, capsys):
+    path = tmp_path / "eleven.toml"
+    path.write_text("".join(text for text, _, _ in SCENARIO_MISTAKES))
+    rc = main(["run", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
+    _one_line_each(_errors(capsys), path, [(w, m) for _, w, m in SCENARIO_MISTAKES])
+    assert rc == 2 and not (tmp_path / "out" / "summary.json").exists()
+
+
+def test_a_plant_that_is_not_a_plant_is_a_head_line_and_one_line_per_variable(tmp_path, fmu_dir,
+                                                                               capsys):
+    path = tmp_path / "swap.toml"
+    path.write_text(f'[fmus]\nplant = "{fmu_dir / "CdprPid.fmu"}"\n')
+    rc = main(["run", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
+    lines = _errors(capsys)
+    assert rc == 2 and all(line.startswith(f"error: {path}: [fmus] plant: ") for line in lines), lines
+    assert "CdprPid.fmu' does not fit role 'plant'" in lines[0]
+    # The plant role's 18 Real variables (zeta, q, qd, x, q_init, l0; 3 each): the PID has none.
+    missing = sorted(re.search(r"variable '([^']+)'", line).group(1) for line in lines[1:])
+    assert missing == sorted(f"{n}[{i}]" for n in ("zeta", "q", "qd", "x", "q_init", "l0")
+                             for i in (1, 2, 3)), lines
+    assert f"{len(missing)} problems" in lines[0]
+    assert max(len(line) - len(str(path)) for line in lines) < 200, lines  # not one of 3,419
+
+
+def test_a_study_with_mistakes_of_its_own_and_of_its_fmus_comes_in_one_run(tmp_path, fmu_dir, capsys):
+    path = tmp_path / "bad_study.toml"
+    path.write_text(f"""
+[study]
+scenarios = ["{RIGID}"]
+seed = -1
+colour = 1
+[simulation]
+stop_time = "late"
+[[vary]]
+parameter = "plant.J[4]"
+draw = "uniform"
+relative = 0.1
+[[vary]]
+parameter = "plant.c_damp"
+draw = "uniform"
+relative = 0.1
+[[vary]]
+parameter = "pid.Kp[1]"
+draw = "grid"
+values = [1.0, 2.0]
+""")
+    rc = main(["study", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
+    expected = [("[study]", "unknown key 'colour'"), ("[study] seed", "-1 is not allowed"),
+                ("[simulation] stop_time", "expected a number, got str 'late'"),
+                ("[[vary]] 1 parameter", "has no variable 'J[4]'"),
+                ("[[vary]] 2 relative", "nominal is 0 (in scenario 'rigid'), so a relative "
+                 "spread leaves it 0: use absolute")]
+    lines = _errors(capsys)
+    # The grid on pid.Kp[1] is checked on a sample, which needs every draw: the first five
+    # lines are all that can be known until those are fixed.
+    _one_line_each(lines, path, expected)
+    assert rc == 2 and not (tmp_path / "out").exists()
+
+
+def test_a_study_sample_that_sets_a_reserved_parameter_is_named(tmp_path, fmu_dir, capsys):
+    path = tmp_path / "reserved.toml"
+    path.write_text(f'[study]\nscenarios = ["{RIGID}"]\nseed = -1\n[[vary]]\nparameter = '
+                    f'"pid.Kp[1]"\ndraw = "grid"\nvalues = [1.0, 2.0]\n')
+    rc = main(["study", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
+    lines = _errors(capsys)
+    assert rc == 2 and len(lines) == 2, lines
+    assert lines[0] == f"error: {path}: [study] seed: -1 is not allowed; it must be >= 0"
+    assert lines[1].startswith(f"error: {path}: [[vary]]: ") and "Kp[1]: is set by [controller]" in lines[1]
