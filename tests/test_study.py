@@ -340,7 +340,7 @@ def test_a_bad_study_file_is_one_line_naming_the_file_and_key(tmp_path, fmu_dir,
     path.write_text(text.replace('"S"', f'"{PAPER / "rigid.toml"}"'))
     rc = main(["study", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
     err = capsys.readouterr().err
-    assert rc == 1 and len(err.strip().splitlines()) == 1, err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert err.startswith(f"error: {path}: ") and where in err, err
     assert not (tmp_path / "out" / "samples.csv").exists()
 
@@ -361,7 +361,7 @@ relative = 0.1
 """)
     rc = main(["study", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
     lines = capsys.readouterr().err.strip().splitlines()
-    assert rc == 1 and all(line.startswith(f"error: {path}: ") for line in lines), lines
+    assert rc == 2 and all(line.startswith(f"error: {path}: ") for line in lines), lines
     expected = ["[study]: unknown key 'colour'", "[study] seed: -1 is not allowed; it must be >= 0",
                 "[simulation] stop_time: expected a number, got str 'late'",
                 "[[vary]] 1 draw: 'beta' is not allowed; allowed values: uniform, normal, grid"]

@@ -858,6 +858,7 @@ def _scenario_files(table: Table, base_dir: Path | None) -> tuple:
         if not p.is_file():
             table.fail("scenarios", f"'{s}' is not a file (looked for '{p}'; paths are "
                        "relative to the study file)")
+            continue
         paths.append(str(p.resolve()))
     if len(set(paths)) != len(paths):
         table.fail("scenarios", f"{given!r} names a scenario twice")
