@@ -310,7 +310,7 @@ def test_an_interrupted_study_resumes_with_the_missing_samples_only(tmp_path, fm
     assert third.returncode == 0 and csv_path.read_text() == text
     other = one_scenario_study(tmp_path / "other.toml", samples=8, stop=1.5, seed=4)
     refused = cli("study", other, "--out", out, "--quiet", fmu_dir=fmu_dir, timeout=60)
-    assert refused.returncode == 1 and len(refused.stderr.strip().splitlines()) == 1
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
     assert "belongs to another study" in refused.stderr and "seed" in refused.stderr
 
 

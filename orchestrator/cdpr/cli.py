@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 from pathlib import Path
@@ -68,13 +69,25 @@ def _export(args) -> int:
 def _calibrate(args) -> int:
     from .calibration import calibrate
     from .calibration.output import write_calibration
-    from .schema import Problems, Table, CalibrationSettings, load_scenario
-    scenario = load_scenario(args.scenario)
-    given = {k: getattr(args, k) for k in CalibrationSettings.CHECKS if getattr(args, k, None) is not None}
-    problems = Problems("command line")
-    settings = CalibrationSettings.from_table(Table(problems, "calibrate", given))
+    from .runner import resolve
+    from .schema import (CalibrationSettings, Problems, ScenarioError, Table, load_poses,
+                         read_scenario)
+    problems = Problems(args.scenario)  # the scenario's, the options' and the poses' at once
+    scenario = read_scenario(args.scenario, problems)
+    if scenario is not None:
+        resolve(scenario, args.fmus, problems)
+    given = {k: getattr(args, k) for k in CalibrationSettings.CHECKS
+             if k != "poses" and getattr(args, k, None) is not None}
+    options = Problems("command line")
+    settings = CalibrationSettings.from_table(Table(options, "calibrate", given))
+    problems.extend(options.lines)
+    if args.poses is not None:  # a file of its own: its messages name it
+        try:
+            settings = dataclasses.replace(settings, poses=load_poses(args.poses))
+        except ScenarioError as exc:
+            problems.extend(exc.problems)
     problems.raise_if_any()
-    cal = calibrate(scenario, settings, args.fmus)
+    cal = calibrate(scenario, settings, args.fmus, poses_source=args.poses)
     written = write_calibration(cal, args.out, scenario.source)
     ident = cal.result.identifiability
     print(f"{scenario.name}: {len(cal.poses)} poses, rank {ident.rank}, condition "
@@ -95,7 +108,29 @@ def _tune(args) -> int:
 
 def _check(args) -> int:
     from ..compliance.command import run
+    given = [option for dest, option in EXERCISE_OPTIONS.items() if getattr(args, dest) is not None]
+    if given and not args.exercise:  # they would be ignored: say so rather than check less
+        args.usage_error(f"{', '.join(given)}: {'it applies' if len(given) == 1 else 'they apply'} "
+                         "only to the dynamic checks; add --exercise")
+    for dest, default in args.exercise_defaults.items():
+        if getattr(args, dest) is None:
+            setattr(args, dest, default)
     return run(args)
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed; it must be >= 1")
+    return value
+
+
+#: The options of ``check`` that only its dynamic checks (--exercise) read.
+EXERCISE_OPTIONS = {"timeout": "--timeout", "seed": "--seed", "sequences": "--sequences",
+                    "steps": "--steps", "checks": "--checks"}
 
 
 def _scenario_arguments(p: argparse.ArgumentParser) -> None:
@@ -134,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "write summary.json, table.md and the figures.")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--fmus", default="fmus", help="folder of the FMUs (default: fmus)")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=_at_least_one, default=None, metavar="N",
                    help="scenarios run in parallel (default: number of CPUs, at most 4)")
     p.set_defaults(func=_reproduce)
 
@@ -185,7 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="check FMUs against the FMI 2.0 standard",
                        description=DESCRIPTION)
     add_arguments(p)
-    p.set_defaults(func=_check)
+    # None tells an option given from one left out; _check puts the defaults back.
+    p.set_defaults(func=_check, exercise_defaults={d: p.get_default(d) for d in EXERCISE_OPTIONS},
+                   **dict.fromkeys(EXERCISE_OPTIONS))
     for command in sub.choices.values():  # where the error hint tells users to add it
         command.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
                              help="show a traceback on errors (as before the command)")

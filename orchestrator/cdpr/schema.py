@@ -1031,6 +1031,9 @@ def _pose(value) -> tuple:
     if (not isinstance(value, list) or len(value) != 3
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
         raise BadValue(f"a pose must be [x, y, z] in m, got {_got(value)}")
+    for axis, v in zip("xyz", value):
+        if not math.isfinite(v):
+            raise BadValue(f"{axis} = {v!r} is not a finite number; a pose is [x, y, z] in m")
     return tuple(float(v) for v in value)
 
 
@@ -1119,7 +1122,7 @@ class CalibrationSettings:
     min_tension: float = 1.0
 
     CHECKS: ClassVar[dict] = {
-        "poses": None, "noise_x": positive(number, "m"), "noise_zeta": positive(number, "N.m"),
+        "poses": None, "noise_x": at_least(0.0, "m"), "noise_zeta": at_least(0.0, "N.m"),
         "seed": whole, "hold_time": positive(number, "s"), "hold_kp": positive(number, "N.m/rad"),
         "hold_kd": positive(number, "N.m.s/rad"), "average_time": positive(number, "s"),
         "still_speed": positive(number, "m/s"),

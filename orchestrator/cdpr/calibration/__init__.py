@@ -43,10 +43,12 @@ def _design_problems(poses, setup: ExperimentSetup, s: CalibrationSettings, nois
 
 
 def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
-              seed_offset: int = 0) -> Calibration:
+              seed_offset: int = 0, poses_source: str | None = None) -> Calibration:
     """Run the calibration experiment on the scenario's plant and identify its parameters.
 
     The noise is seeded by (``settings.seed``, ``seed_offset``): a study passes the sample.
+    ``poses_source`` names the file of ``settings.poses`` in the messages about the poses
+    (None: they are the scenario's).
 
     Raises
     ------
@@ -59,14 +61,16 @@ def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
     setup = experiment_setup(scenario, fmu_dir)
     poses = settings.poses if settings.poses is not None else default_poses(setup.nominal)
     noise = Noise(settings.noise_x, settings.noise_zeta)
+    where = (f"{poses_source}: poses" if poses_source is not None and settings.poses is not None
+             else f"{scenario.source}: calibration")
     problems = _design_problems(poses, setup, settings, noise)
     if problems:
-        raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
+        raise CalibrationError("\n".join(f"{where}: {p}" for p in problems))
     commands = [pose_command(x, setup.nominal, settings.min_tension, 1e3) for x in poses]
     holds = [hold_pose(setup, c, settings) for c in commands]
     problems = hold_problems(holds, settings)
     if problems:
-        raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
+        raise CalibrationError("\n".join(f"{where}: {p}" for p in problems))
     rng = np.random.default_rng([settings.seed, seed_offset])
     measured = with_noise([h.measurement for h in holds], noise, rng)
     return Calibration(settings, setup, tuple(poses), measured,

@@ -32,6 +32,16 @@ class Noise(NamedTuple):
     x: float  # instrument, per axis [m]
     zeta: float  # motor torque [N m]
 
+    def weights(self) -> "Noise":
+        """What the residuals are divided by: the noise levels, a level of 0 (noise-free
+        measurements) replaced by its default (:data:`NOISE_FREE_WEIGHTS`)."""
+        return Noise(self.x or NOISE_FREE_WEIGHTS.x, self.zeta or NOISE_FREE_WEIGHTS.zeta)
+
+
+#: The weights of a noise level of 0: the default levels. Without noise the fit is exact
+#: whatever the weights, and the reported deviations rest on the scatter seen (s^2).
+NOISE_FREE_WEIGHTS = Noise(5e-5, 1e-3)
+
 
 class Identifiability(NamedTuple):
     """What the Jacobian of the weighted residuals says about the unknowns."""
@@ -65,9 +75,9 @@ def _typical(theta: np.ndarray) -> np.ndarray:
 def _residuals(theta, q_all, meas: np.ndarray, base: RobotParams, noise: Noise) -> np.ndarray:
     robot = robot_of(theta, base)
     pred = np.array([np.concatenate(predict(q, robot)) for q in q_all])
-    diff = meas - pred
-    diff[:, :3] /= noise.x
-    diff[:, 3:] /= noise.zeta
+    diff, weights = meas - pred, noise.weights()
+    diff[:, :3] /= weights.x
+    diff[:, 3:] /= weights.zeta
     return diff.ravel()
 
 
@@ -154,6 +164,7 @@ def identify(measurements: list[Measurement], nominal: RobotParams, noise: Noise
         raise CalibrationError(problem)
     variance = float(sol.fun @ sol.fun) / (n_res - N_PARAMETERS)
     cov = variance * np.linalg.inv(jac.T @ jac)
-    res = fun(sol.x).reshape(-1, 6)
+    res, weights = fun(sol.x).reshape(-1, 6), noise.weights()
     return Identification(robot_of(sol.x, nominal), sol.x, np.sqrt(np.diag(cov)),
-                          res[:, :3] * noise.x, res[:, 3:] * noise.zeta, variance, ident, sol.nfev)
+                          res[:, :3] * weights.x, res[:, 3:] * weights.zeta, variance, ident,
+                          sol.nfev)

@@ -16,10 +16,23 @@ def _positive(text: str) -> int:
     return value
 
 
+def _address(text: str) -> str:
+    """A Dask scheduler address, ``[tcp://]HOST:PORT`` (or another of Dask's schemes)."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        scheme, location = parse_address(text)
+        if scheme != "inproc":
+            parse_host_port(location)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a scheduler address ({exc}); "
+                                         "give tcp://HOST:PORT") from None
+    return text
+
+
 def _cluster_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--fmus", default="fmus", help="folder of our FMUs, built when missing (default: fmus)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+    p.add_argument("--scheduler", type=_address, default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler, e.g. tcp://HOST:8786 (default: a "
                         "LocalCluster on this machine)")
     p.add_argument("--workers", type=_positive, default=None, metavar="N",

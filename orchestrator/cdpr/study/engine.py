@@ -137,7 +137,7 @@ class Engine:
         if self.scheduler:
             try:
                 self.client = Client(self.scheduler, timeout="20s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:  # ValueError: not an address
                 raise CosimError(f"cannot connect to the Dask scheduler at '{self.scheduler}': "
                                  f"{exc}") from None
         else:
