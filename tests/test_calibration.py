@@ -20,8 +20,8 @@ from orchestrator.cdpr.calibration.poses import default_poses
 from orchestrator.cdpr.calibration.experiment import with_noise
 from orchestrator.cdpr.cli import main
 from orchestrator.cdpr.runner import prepare
-from orchestrator.cdpr.schema import (CalibrationSettings, ScenarioError, load_scenario,
-                                      parse_scenario, parse_study)
+from orchestrator.cdpr.schema import (CalibrationSettings, Problems, ScenarioError, Table,
+                                      load_scenario, parse_scenario, parse_study)
 
 NOISE = Noise(5e-5, 1e-3)
 NOMINAL = RobotParams(l0=cable_vectors(start_point(HelixParams()), RobotParams().b)[0])
@@ -171,3 +171,17 @@ def test_calibration_table_lists_every_bad_key(tmp_path):
     for what in ("noise_x", "seed", "pose 1", "unknown key 'typo'"):
         assert what in text
     assert len(text.splitlines()) == 4
+
+
+def test_noise_free_measurements_are_a_calibration_too():
+    """--noise-x 0 --noise-zeta 0: the residuals weighed as at the default levels, exact data
+    recovered as exactly as with those levels assumed."""
+    measured = physics_measurements(TRUE, default_poses(NOMINAL))
+    result = identify(measured, NOMINAL, Noise(0.0, 0.0))
+    truth = parameter_vector(TRUE)
+    scale = np.where(truth == 0.0, 1.0, np.abs(truth))
+    assert result.identifiability.rank == len(PARAMETER_NAMES)
+    assert np.max(np.abs(result.theta - truth) / scale) < 1e-9
+    assert np.all(np.isfinite(result.std)) and np.all(np.isfinite(result.residuals_x))
+    settings = CalibrationSettings.from_table(Table(Problems("t"), "t", {"noise_x": 0.0}))
+    assert settings.noise_x == 0.0

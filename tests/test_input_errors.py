@@ -117,3 +117,84 @@ def test_a_study_sample_that_sets_a_reserved_parameter_is_named(tmp_path, fmu_di
     assert rc == 2 and len(lines) == 2, lines
     assert lines[0] == f"error: {path}: [study] seed: -1 is not allowed; it must be >= 0"
     assert lines[1].startswith(f"error: {path}: [[vary]]: ") and "Kp[1]: is set by [controller]" in lines[1]
+
+
+# --- item 10: no internal errors from input ---------------------------------------------------
+NOT_UTF8 = b'[simulation]\nstop_time = 1.0\n# caf\xe9 in Latin-1\n'
+
+
+@pytest.mark.parametrize("command", ["run", "study", "calibrate-poses"])
+def test_a_file_that_is_not_utf8_is_named(tmp_path, fmu_dir, capsys, command):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes(NOT_UTF8)
+    out = ["--out", str(tmp_path / "out"), "--fmus", str(fmu_dir)]
+    argv = {"run": ["run", str(bad), *out, "--quiet"], "study": ["study", str(bad), *out, "--quiet"],
+            "calibrate-poses": ["calibrate", str(RIGID), *out, "--poses", str(bad)]}[command]
+    rc = main(argv)
+    lines = _errors(capsys)
+    assert rc == 2 and lines == [f"error: {bad}: line 3: byte 0xe9 is not UTF-8 text; a "
+                                 f"{'pose' if command.endswith('poses') else command.replace('run', 'scenario')} "
+                                 "file is TOML, which is UTF-8"], lines
+
+
+def _usage_error(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    return capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_a_scheduler_that_is_not_an_address_is_a_usage_error(tmp_path, capsys):
+    err = _usage_error(capsys, ["study", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o"),
+                                "--scheduler", "notanaddress"])
+    assert err == ("cdpr-cosim study: error: argument --scheduler: 'notanaddress' is not a "
+                   "scheduler address (missing port number in address 'notanaddress'); give "
+                   "tcp://HOST:PORT")
+    assert not (tmp_path / "o").exists()
+
+
+def test_traceback_is_taken_after_the_subcommand_too(tmp_path):
+    from orchestrator.cdpr.schema import ScenarioError
+    with pytest.raises(ScenarioError, match="cannot read the scenario file"):
+        main(["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o"), "--traceback"])
+
+
+def test_reproduce_jobs_must_be_at_least_one(capsys):
+    assert _usage_error(capsys, ["reproduce", "--jobs", "0"]) == (
+        "cdpr-cosim reproduce: error: argument --jobs: 0 is not allowed; it must be >= 1")
+
+
+def test_check_options_of_the_dynamic_checks_need_exercise(fmu_dir, capsys, monkeypatch):
+    fmu = str(fmu_dir / "CdprPid.fmu")
+    assert _usage_error(capsys, ["check", fmu, "--timeout", "5"]) == (
+        "cdpr-cosim check: error: --timeout: it applies only to the dynamic checks; add --exercise")
+    import orchestrator.compliance.command as command
+    seen = []
+    monkeypatch.setattr(command, "run", lambda args: seen.append(args) or 0)
+    assert main(["check", fmu, "--exercise", "--steps", "7"]) == 0
+    assert main(["check", fmu]) == 0
+    # given and left out: the value given, else the option's own default
+    assert [(a.timeout, a.seed, a.sequences, a.steps, a.checks) for a in seen] == [
+        (30.0, 0, 20, 7, None), (30.0, 0, 20, 5, None)]
+
+
+def test_calibrate_names_its_pose_file_and_takes_noise_free_measurements(tmp_path, fmu_dir, capsys):
+    poses = tmp_path / "three.toml"
+    poses.write_text("poses = [[0.0, -0.5, 0.5], [0.1, -0.5, 0.5], [0.0, -0.4, 0.5]]\n")
+    rc = main(["calibrate", str(RIGID), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir),
+               "--poses", str(poses), "--noise-x", "0", "--noise-zeta", "0"])
+    lines = _errors(capsys)
+    assert rc == 1 and len(lines) == 1, lines
+    assert lines[0].startswith(f"error: {poses}: poses: 3 poses are too few"), lines
+
+
+def test_a_pose_that_is_not_finite_is_named(tmp_path, fmu_dir, capsys):
+    poses = tmp_path / "inf.toml"
+    poses.write_text("poses = [[0.0, -0.5, 0.5], [inf, -0.5, 0.5], [0.0, nan, 0.5]]\n")
+    rc = main(["calibrate", str(RIGID), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir),
+               "--poses", str(poses)])
+    lines = _errors(capsys)
+    assert rc == 2 and len(lines) == 1, lines
+    assert lines[0].startswith(f"error: {poses}: top level poses: ")
+    assert "pose 2: x = inf is not a finite number" in lines[0]
+    assert "pose 3: y = nan is not a finite number" in lines[0]
