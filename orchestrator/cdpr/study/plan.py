@@ -219,8 +219,10 @@ def _tasks(study: Study, base: _Base, measures: tuple, results_dir, problems: Pr
         own = Problems(f"{base.path} (sample {k} of study {study.source})")
         run = build_scenario(_with_values(base.data, values), own, base_dir=Path(base.path).parent,
                              source=own.source)
-        if not own.lines:  # every sample sets the same keys: check their names once, here
-            (scenario_parameters if k == 0 else check_reference_model)(run, base.variables, own)
+        if not own.lines and k == 0:  # every sample sets the same keys: check them once, here
+            scenario_parameters(run, base.variables, own)
+        elif not own.lines:
+            check_reference_model(run, base.variables, own)
         if own.lines:  # the first sample that fails says why; the others would repeat it
             _scenario_problems(problems, "[[vary]]", own)
             return []
