@@ -183,7 +183,8 @@ def test_check_reports_every_fmu_of_the_command_in_json_and_junit(planted_set, t
 
 
 def test_check_exercise_refuses_a_planted_fmu_and_runs_the_good_one(planted_set):
-    proc = cli("check", "--exercise", "--checks", "life-cycle", planted_set[0], planted_set[-1])
+    proc = cli("check", "--exercise", "--quiet", "--checks", "life-cycle", planted_set[0],
+               planted_set[-1])
     assert proc.returncode == 1, proc.stderr
     assert proc.stderr == ""
     out = proc.stdout

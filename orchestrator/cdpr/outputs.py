@@ -22,7 +22,7 @@ MARKER = ".cdpr-cosim.json"
 class OutputFolderError(CosimError):
     """An output folder that a command must not write into (exit status 2)."""
 
-    exit_code = 2
+    exit_status = 2
 
 
 def folder_owner(out_dir) -> str | None:

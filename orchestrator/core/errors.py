@@ -3,7 +3,16 @@ from __future__ import annotations
 
 
 class CosimError(Exception):
-    """Base class of every error the orchestrator raises on purpose."""
+    """Base class of every error the orchestrator raises on purpose.
+
+    Attributes
+    ----------
+    exit_status : int
+        The command line's exit status for it: 1 (a run or a check failed); the errors of bad
+        input (files, options, output folders) set 2.
+    """
+
+    exit_status = 1
 
 
 class InterfaceError(CosimError):

@@ -43,12 +43,15 @@ def _design_problems(poses, setup: ExperimentSetup, s: CalibrationSettings, nois
 
 
 def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
-              seed_offset: int = 0, progress=None) -> Calibration:
+              seed_offset: int = 0, poses_source: str | None = None,
+              progress=None) -> Calibration:
     """Run the calibration experiment on the scenario's plant and identify its parameters.
 
     The noise is seeded by (``settings.seed``, ``seed_offset``): a study passes the sample.
-    ``progress`` (a :class:`~orchestrator.core.progress.TaskProgress` of one task per pose, or
-    None) is told of each pose held and of the identification.
+    ``poses_source`` names the file of ``settings.poses`` in the messages about the poses
+    (None: they are the scenario's). ``progress`` (a
+    :class:`~orchestrator.core.progress.TaskProgress` of one task per pose, or None) is told of
+    each pose held and of the identification.
 
     Raises
     ------
@@ -61,9 +64,11 @@ def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
     setup = experiment_setup(scenario, fmu_dir)
     poses = settings.poses if settings.poses is not None else default_poses(setup.nominal)
     noise = Noise(settings.noise_x, settings.noise_zeta)
+    where = (f"{poses_source}: poses" if poses_source is not None and settings.poses is not None
+             else f"{scenario.source}: calibration")
     problems = _design_problems(poses, setup, settings, noise)
     if problems:
-        raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
+        raise CalibrationError("\n".join(f"{where}: {p}" for p in problems))
     commands = [pose_command(x, setup.nominal, settings.min_tension, 1e3) for x in poses]
     holds = []
     if progress is not None:
@@ -74,7 +79,7 @@ def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
             progress.advance(f"pose {k} held")
     problems = hold_problems(holds, settings)
     if problems:
-        raise CalibrationError("\n".join(f"{scenario.source}: calibration: {p}" for p in problems))
+        raise CalibrationError("\n".join(f"{where}: {p}" for p in problems))
     rng = np.random.default_rng([settings.seed, seed_offset])
     measured = with_noise([h.measurement for h in holds], noise, rng)
     if progress is not None:
