@@ -238,11 +238,12 @@ def test_command_line_page_shows_every_option_of_every_subcommand():
             blocks[current] += line
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
+    everywhere = set(parser._option_string_actions)  # global options, taken after a subcommand too
     missing = []
     for name, p in sub.choices.items():
         for action in p._actions:
             for opt in action.option_strings:
-                if opt.startswith("--") and opt != "--help" and opt not in blocks.get(name, ""):
+                if opt.startswith("--") and opt not in everywhere and opt not in blocks.get(name, ""):
                     missing.append(f"{name} {opt}")
     assert missing == []
     for opt in ("--version", "--traceback", "--verbose"):

@@ -70,14 +70,20 @@ def cable_forces(exit_points, x, l_u, ea) -> tuple:
     return tau, force
 
 
+#: Relative shortening below which a cable counts as just taut (its length equal to l_u to
+#: rounding): it then adds its stretching stiffness, as a cable that starts to pull does.
+TAUT_TOLERANCE = 1e-12
+
+
 def stiffness(exit_points, x, l_u, ea) -> list[list[float]]:
-    """K = -d(W tau)/dx [N/m] at ``x`` (module docstring); slack cables add nothing."""
+    """K = -d(W tau)/dx [N/m] at ``x`` (module docstring); slack cables add nothing, a cable at
+    exactly its unstretched length adds the stiffness of its stretching side."""
     lengths, units = _cables(exit_points, x)
     k = [[0.0] * 3 for _ in range(3)]
     for L, u, lu, e in zip(lengths, units, l_u, ea):
-        tau = e * (L - lu) / L
-        if tau <= 0.0:
+        if L < lu * (1.0 - TAUT_TOLERANCE):
             continue
+        tau = max(0.0, e * (L - lu) / L)
         axial, lateral = e * lu / (L * L), tau / L
         for r in range(3):
             for c in range(3):

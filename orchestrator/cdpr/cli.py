@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -99,6 +100,77 @@ def _calibrate(args) -> int:
           f"{ident.condition:.4g}, s^2 = {cal.result.residual_variance:.3g}; wrote "
           f"{', '.join(written.values())}")
     return 0
+
+
+def _robot(path: str):
+    """The robot description file ``path``, or a shipped robot by name (``paper``, ...)."""
+    from .robot_file import load_robot, shipped_robot
+    if not Path(path).exists() and shipped_robot(path) is not None:
+        return load_robot(shipped_robot(path))
+    return load_robot(path)
+
+
+def _pose(robot, text: str) -> tuple:
+    """``X,Y,Z`` [m], or the name of one of the robot file's [poses]."""
+    parts = text.split(",")
+    if len(parts) == 1:
+        return robot.pose(text)
+    try:
+        pose = tuple(float(v) for v in parts)
+    except ValueError:
+        pose = ()
+    if len(pose) != 3 or not all(map(math.isfinite, pose)):
+        raise CosimError(f"--pose {text}: expected X,Y,Z (three finite numbers, m) or the name "
+                         f"of a pose of {robot.file} ({', '.join(robot.poses) or 'it has none'})",
+                         ) from None
+    return pose
+
+
+def _statics(args) -> int:
+    import json
+    from .statics import format_report, statics_at
+    robot = _robot(args.robot)
+    report = statics_at(robot, _pose(robot, args.pose), args.payload, args.method)
+    if args.json:
+        print(json.dumps(report.as_dict(), indent=2))
+    else:
+        print(format_report(report), end="")
+    return 0 if report.solution.feasible else 1
+
+
+def _workspace(args) -> int:
+    import json
+    from ..core.progress import TaskProgress
+    from .outputs import check_output
+    from .workspace import evaluate, parse_grid, write_workspace
+    robot = _robot(args.robot)
+    try:
+        axes = parse_grid(args.grid)
+    except ValueError as exc:
+        raise _UsageError(f"--grid {exc}") from None
+    check_output(args.out, "workspace", args.overwrite, inputs=[robot.file])
+    methods = ("lp",) if args.method == "lp" else ("lp", args.method)
+    with TaskProgress(axes[0].count, f"workspace {robot.name}", "x plane",
+                      enabled=not args.quiet) as progress:
+        result = evaluate(robot, axes, args.payload, methods, progress)
+    from .outputs import claim_output
+    claim_output(args.out, "workspace", args.overwrite, inputs=[robot.file])
+    info = write_workspace(robot, result, args.out, args.payload, args.method)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        for m in methods:
+            f = info["feasible"][m]
+            print(f"{robot.name}: {m}: {f['count']} of {info['points']} points feasible "
+                  f"({100 * f['fraction']:.1f} %)")
+        print(f"wrote {Path(args.out) / 'workspace.json'}, points.csv and workspace.png")
+    return 0
+
+
+class _UsageError(CosimError):
+    """A command-line value that does not parse (exit status 2)."""
+
+    exit_status = 2
 
 
 def _study(args) -> int:
@@ -243,6 +315,43 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune_arguments(p)
     p.set_defaults(func=_tune)
 
+    from .workspace import METHODS as WORKSPACE_METHODS
+    from components.physics.tension import DISTRIBUTION_METHODS
+    p = sub.add_parser("statics", help="tensions, tension margin and payload sag at one pose",
+                       description="For the robot of a description file (or a shipped one: "
+                                   "paper, paper4) at one pose: the tensions that hold its "
+                                   "platform (with the payload), whether they are within the "
+                                   "cables' bounds, the tension margin (linear program), and "
+                                   "the elasto-static displacement when the payload is added "
+                                   "to cables set for the platform alone. Exit 1 when no "
+                                   "feasible tensions exist.")
+    p.add_argument("robot", help="robot description file (TOML), or a shipped robot's name")
+    p.add_argument("--pose", required=True, help="X,Y,Z [m], or a pose named in the file")
+    p.add_argument("--payload", type=float, default=0.0, help="extra mass [kg] (default 0)")
+    p.add_argument("--method", choices=list(DISTRIBUTION_METHODS), default="qp",
+                   help="tension distribution (default qp: bounded minimum norm)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(func=_statics)
+
+    p = sub.add_parser("workspace", help="the wrench-feasible workspace on a grid",
+                       description="Evaluate the wrench-feasible workspace of a robot on a grid "
+                                   "of positions (numpy.linspace triples, every combination): "
+                                   "the tension margin at each (the definition: margin >= 0), "
+                                   "and a closed form's subset with --method icf or cf; write "
+                                   "DIR/workspace.json, DIR/points.csv and DIR/workspace.png.")
+    p.add_argument("robot", help="robot description file (TOML), or a shipped robot's name")
+    p.add_argument("--grid", required=True, metavar="X0:X1:NX,Y0:Y1:NY,Z0:Z1:NZ",
+                   help="the grid [m]")
+    p.add_argument("--payload", type=float, default=0.0, help="extra mass [kg] (default 0)")
+    p.add_argument("--method", choices=list(WORKSPACE_METHODS), default="lp",
+                   help="lp (the margin, the definition; default), or a closed form whose "
+                        "feasible subset is reported beside it")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    _overwrite_argument(p)
+    p.set_defaults(func=_workspace)
+
     from ..compliance.command import DESCRIPTION, add_arguments
     p = sub.add_parser("check", help="check FMUs against the FMI 2.0 standard",
                        description=DESCRIPTION)
@@ -256,9 +365,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Options whose value may start with '-' (a negative coordinate): ``--grid -2:2:17,...``.
+_VALUES_MAY_BE_NEGATIVE = ("--grid", "--pose")
+
+
+def _glue_negative_values(argv: list) -> list:
+    """``--grid -2:2:5,...`` as ``--grid=-2:2:5,...``, which argparse would otherwise take for
+    an unknown option."""
+    out, k = [], 0
+    while k < len(argv):
+        token = argv[k]
+        if token in _VALUES_MAY_BE_NEGATIVE and k + 1 < len(argv) and argv[k + 1][:1] == "-" \
+                and argv[k + 1][1:2].isdigit():
+            out.append(f"{token}={argv[k + 1]}")
+            k += 2
+            continue
+        out.append(token)
+        k += 1
+    return out
+
+
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_glue_negative_values(list(sys.argv[1:] if argv is None else argv)))
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     if not args.verbose:

@@ -382,3 +382,10 @@ def robot_params(robot: RobotDescription, l0=(0.0, 0.0, 0.0)) -> params.RobotPar
                               inertia=[c.winch_inertia for c in cables],
                               friction=[c.viscous_friction for c in cables],
                               damping=cables[0].damping, l0=l0)
+
+
+def shipped_robot(name: str) -> Path | None:
+    """The file of the shipped robot ``name`` (``robots/<name>.toml``), or None."""
+    import importlib.resources
+    path = Path(str(importlib.resources.files("orchestrator.robots") / f"{name}.toml"))
+    return path if path.is_file() else None

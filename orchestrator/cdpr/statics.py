@@ -143,3 +143,11 @@ def format_report(report: StaticsReport) -> str:
                   f"(|dx| = {1e3 * math.dist(r.displacement, (0, 0, 0)):.4f} mm)",
                   f"  linear prediction K^-1 dw [mm]: {mm(r.linear_prediction)}"]
     return "\n".join(lines) + "\n"
+
+
+def methods_table() -> str:
+    """The Markdown table of the tension distributions, from their registry (docs/robots.md
+    holds it; a test keeps the two equal)."""
+    lines = ["| `--method` | what it computes |", "|---|---|"]
+    lines += [f"| `{m.name}` | {m.description} |" for m in tension.DISTRIBUTION_METHODS.values()]
+    return "\n".join(lines) + "\n"

@@ -25,7 +25,8 @@ from .statics import gravity_load
 
 #: The methods a workspace can be judged by: the margin LP (the definition) and the closed forms.
 METHODS = ("lp", *(m for m in tension.DISTRIBUTION_METHODS if m != "qp"))
-#: Below this |margin| [N] a point is on the workspace's border, where methods may disagree.
+#: Below this |margin| [N] a point is on the workspace's border, where methods may disagree;
+#: the workspace is closed (margin >= 0), so to rounding a border point counts as inside.
 BORDER = 1e-6
 
 
@@ -82,8 +83,8 @@ class WorkspaceResult(NamedTuple):
     margins : ndarray (P,)
         Tension margin at each [N] (-inf outside the cables' span).
     feasible : dict
-        Method -> boolean ndarray (P,): ``lp`` is margin >= 0; a closed form, whether it found
-        tensions within the bounds.
+        Method -> boolean ndarray (P,): ``lp`` is margin >= 0 (> -BORDER, to rounding); a
+        closed form, whether it found tensions within the bounds.
     """
 
     axes: tuple
@@ -123,7 +124,7 @@ def evaluate(robot: RobotDescription, axes, payload: float = 0.0, methods=METHOD
                 margin = tension.tension_margin(w_matrix, wrench, t_min, t_max).margin
                 margins.append(margin)
                 for m in methods:
-                    feasible[m].append(margin >= 0.0 if m == "lp" else tension.distribute_tensions(
+                    feasible[m].append(margin > -BORDER if m == "lp" else tension.distribute_tensions(
                         m, w_matrix, wrench, t_min, t_max).feasible)
         if progress is not None:
             progress.advance(f"x = {x:g} m")
@@ -169,14 +170,16 @@ def plot(robot: RobotDescription, result: WorkspaceResult, path: Path, method: s
     levels = sorted(set(np.linspace(0, len(zs) - 1, min(6, len(zs))).round().astype(int)))
     cols = min(3, len(levels))
     rows = math.ceil(len(levels) / cols)
-    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.8 * rows), squeeze=False)
+    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.8 * rows), squeeze=False,
+                            layout="constrained")
     finite = result.margins[np.isfinite(result.margins)]
-    top = float(np.max(np.abs(finite))) if finite.size else 1.0
+    low = float(min(finite.min(), -1e-9)) if finite.size else -1.0
+    high = float(max(finite.max(), 1e-9)) if finite.size else 1.0
+    norm = matplotlib.colors.TwoSlopeNorm(vmin=low, vcenter=0.0, vmax=high)
     b = np.array(robot.exit_points)
     for ax, k in zip(axs.flat, levels):
-        shown = np.where(np.isfinite(margins[:, :, k]), margins[:, :, k], -top)
-        image = ax.pcolormesh(xs, ys, shown.T, cmap="RdYlGn", vmin=-top, vmax=top,
-                              shading="nearest")
+        shown = np.where(np.isfinite(margins[:, :, k]), margins[:, :, k], low)
+        image = ax.pcolormesh(xs, ys, shown.T, cmap="RdYlGn", norm=norm, shading="nearest")
         if len(xs) > 1 and len(ys) > 1 and shown.min() < 0.0 < shown.max():
             ax.contour(xs, ys, shown.T, levels=[0.0], colors="k", linewidths=1.0)
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
@@ -189,7 +192,7 @@ def plot(robot: RobotDescription, result: WorkspaceResult, path: Path, method: s
         ax.set_aspect("equal", adjustable="box")
     for ax in list(axs.flat)[len(levels):]:
         ax.axis("off")
-    fig.colorbar(image, ax=axs, label="tension margin [N]", shrink=0.8)
+    fig.colorbar(image, ax=axs, label="tension margin [N] (green: inside)")
     fig.suptitle(f"{robot.name}: wrench-feasible workspace (line: margin 0; x: no tensions by "
                  f"{method}; triangles: exit points)", fontsize=9)
     fig.savefig(path, dpi=110)
