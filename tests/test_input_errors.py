@@ -57,6 +57,16 @@ def test_eleven_mistakes_of_a_scenario_come_in_one_run(tmp_path, fmu_dir, capsys
     assert rc == 2 and not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_tune_gets_the_scenarios_and_its_fmus_problems_in_one_run(tmp_path, fmu_dir, capsys):
+    """As run: the file's own mistakes and those only its FMUs can tell, before any cluster."""
+    path = tmp_path / "eleven.toml"
+    path.write_text("".join(text for text, _, _ in SCENARIO_MISTAKES))
+    rc = main(["tune", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir),
+               "--quiet", "--budget", "2"])
+    _one_line_each(_errors(capsys), path, [(w, m) for _, w, m in SCENARIO_MISTAKES])
+    assert rc == 2 and not (tmp_path / "out").exists()
+
+
 def test_a_plant_that_is_not_a_plant_is_a_head_line_and_one_line_per_variable(tmp_path, fmu_dir,
                                                                                capsys):
     path = tmp_path / "swap.toml"

@@ -94,9 +94,11 @@ def study_command(args) -> int:
 
 
 def tune_command(args) -> int:
-    from ..schema import load_scenario
+    from ..reproduce import ensure_fmus
+    from ..runner import load_checked
     from .tune import tune_scenario
-    scenario = load_scenario(args.scenario)
+    ensure_fmus(args.fmus)  # as tune_scenario will: ours are built when missing
+    scenario = load_checked(args.scenario, args.fmus)  # the file's and its FMUs' problems at once
     _sigterm_as_interrupt()
     result = tune_scenario(scenario, args.out, args.fmus, scheduler=args.scheduler,
                            workers=args.workers, budget=args.budget, per_winch=args.per_winch,
