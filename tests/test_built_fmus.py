@@ -383,6 +383,7 @@ def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, t
                     raise ImportError('hidden: ' + name)
                 return None
         sys.meta_path.insert(0, Hide())
+        own = set()  # the FMU packages, while their instance lives (its free takes them out)
         for name, md, unzipped in fmus:
             fmu = fmi2.FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
@@ -392,10 +393,10 @@ def test_fmus_run_with_nothing_from_this_repository_or_numpy_importable(paths, t
             fmu.exitInitializationMode()
             for k in range(10):
                 fmu.doStep(k * 1e-3, 1e-3)
+            own |= {{m.split('.')[0] for m in sys.modules if m.startswith('_cdpr_')}}
             fmu.terminate()
             fmu.freeInstance()
-        own = sorted({{m.split('.')[0] for m in sys.modules if m.startswith('_cdpr_')}})
-        print('ok', own, [m for m in ('numpy', 'components', 'pythonfmu') if m in sys.modules])
+        print('ok', sorted(own), [m for m in ('numpy', 'components', 'pythonfmu') if m in sys.modules])
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           cwd=tmp_path, timeout=120)
@@ -469,12 +470,12 @@ def test_an_fmu_runs_its_own_code_in_a_host_that_imported_this_repository(tmp_pa
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
     value = fmu.getReal([es])[0]
+    marked_pkgs = {m.split(".")[0] for m in sys.modules if m.startswith("_cdpr_plant_")}
     fmu.terminate()
-    fmu.freeInstance()
+    fmu.freeInstance()  # takes the package out of sys.modules (tests/test_import_isolation.py)
     expected = host_params.cable_stiffness_product(host_params.DEFAULT_YOUNG_MODULUS,
                                                    host_params.DEFAULT_CABLE_DIAMETER)
     assert value == pytest.approx(2.0 * expected, rel=1e-15)  # the FMU's code, not the host's
-    marked_pkgs = {m.split(".")[0] for m in sys.modules if m.startswith("_cdpr_plant_")}
     with zipfile.ZipFile(out / "CdprPlant.fmu") as z:
         table = z.read("resources/fmi2_variables.txt").decode().splitlines()
     (slave,) = [line.split("\t") for line in table if line.startswith("slave\t")]

@@ -251,10 +251,23 @@ def test_each_fmu_ships_what_it_runs_and_nothing_else(tmp_path, fmu_dir):
     pythonfmu's build tools."""
     script = textwrap.dedent(f"""
         import json, sys
-        from fmpy import simulate_fmu
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        loaded = set()  # while an instance lives: its last free takes its package out
         for name in {tuple(build.FMUS)!r}:
-            simulate_fmu({str(fmu_dir)!r} + f"/{{name}}.fmu", stop_time=0.002, step_size=1e-3)
-        print(json.dumps(sorted(m for m in sys.modules if m.startswith("_cdpr_"))))
+            path = {str(fmu_dir)!r} + f"/{{name}}.fmu"
+            md = read_model_description(path)
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=name,
+                            instanceName=name)
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            fmu.doStep(0.0, 1e-3)
+            loaded |= {{m for m in sys.modules if m.startswith("_cdpr_")}}
+            fmu.terminate()
+            fmu.freeInstance()
+        print(json.dumps(sorted(loaded)))
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           cwd=tmp_path, timeout=120)

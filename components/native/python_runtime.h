@@ -55,6 +55,10 @@ typedef struct {
     X(PyObject *, PySequence_GetItem, (PyObject *, Py_ssize_t))                               \
     X(PyObject *, PyDict_New, (void))                                                         \
     X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *))                      \
+    X(PyObject *, PyDict_GetItemString, (PyObject *, const char *))                           \
+    X(int, PyDict_DelItem, (PyObject *, PyObject *))                                          \
+    X(PyObject *, PyDict_Keys, (PyObject *))                                                  \
+    X(int, PyObject_SetAttrString, (PyObject *, const char *, PyObject *))                    \
     X(PyObject *, PyLong_FromLong, (long))                                                    \
     X(PyObject *, PyLong_FromUnsignedLong, (unsigned long))                                   \
     X(long, PyLong_AsLong, (PyObject *))                                                      \
@@ -69,6 +73,7 @@ typedef struct {
     X(int, PySys_SetObject, (const char *, PyObject *))                                       \
     X(PyObject *, PyErr_Occurred, (void))                                                     \
     X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **))                             \
+    X(void, PyErr_Restore, (PyObject *, PyObject *, PyObject *))                              \
     X(void, PyErr_Clear, (void))                                                              \
     X(void, Py_IncRef, (PyObject *))                                                          \
     X(void, Py_DecRef, (PyObject *))

@@ -99,13 +99,195 @@ static int call_result(PyObject *result) {
 }
 
 /* --- life cycle ----------------------------------------------------------------------------- */
-static int put_on_sys_path(const char *dir) {
-    PyObject *path = py.PySys_GetObject("path"); /* borrowed */
-    PyObject *entry = py.PyUnicode_FromString(dir);
-    int ok = path && entry;
-    if (ok && py.PySequence_Contains(path, entry) == 0) ok = py.PyList_Insert(path, 0, entry) == 0;
-    if (entry) py.Py_DecRef(entry);
-    return ok;
+/*
+ * The FMU's package (resources/_<module>_<fingerprint>/, a name no other build has) is imported
+ * from that folder alone, and nothing of it stays in the process's import state once its last
+ * instance is freed (issue 27):
+ *
+ *  - No sys.path entry, not even for the duration of the import. Putting the resources folder on
+ *    sys.path and taking it off afterwards would leave a window in which any import by another
+ *    thread of the host (Python hosts run threads while an FMU instantiates: the import releases
+ *    the GIL at every file read) searches the FMU's folder first, for every name; and a folder
+ *    once on sys.path stays in sys.path_importer_cache. Instead a finder that answers for the
+ *    package's own name only, and only from this FMU's folder, is first on sys.meta_path while
+ *    the package is imported: the import machinery's own per-module locks then make concurrent
+ *    instantiations of the same build wait for one import of it, and an import of any other
+ *    name by another thread meanwhile never sees the FMU's folder. The package's submodules are
+ *    found through its __path__, as for any package.
+ *  - Instances of one build (here, or in another copy of this binary: each FMU unzipped has its
+ *    own, with its own statics) share the package in sys.modules; their count is kept on the
+ *    package module itself (PACKAGE_COUNT), changed only by C code that holds the GIL and runs no
+ *    Python code between reading and writing it. When it drops to 0 the package and its
+ *    submodules leave sys.modules, and the path-cache entries of its folders go too.
+ */
+#define PACKAGE_COUNT "_pyfmu_instances"
+
+static const char HELPERS[] =
+    "try:\n"
+    "    from importlib.machinery import (BYTECODE_SUFFIXES, SOURCE_SUFFIXES, FileFinder,\n"
+    "                                     SourceFileLoader, SourcelessFileLoader)\n"
+    "except ImportError:  # a minimal embedded runtime: the same classes, frozen in\n"
+    "    from _frozen_importlib_external import (BYTECODE_SUFFIXES, SOURCE_SUFFIXES, FileFinder,\n"
+    "                                            SourceFileLoader, SourcelessFileLoader)\n"
+    "import sys\n"
+    "class OnePackageFinder:\n"
+    "    'Finds the package ``name`` in ``folder``, and nothing else (for sys.meta_path).'\n"
+    "    def __init__(self, name, folder):\n"
+    "        self.name, self.folder = name, folder\n"
+    "    def __repr__(self):\n"
+    "        return f'<pyfmu finder of {self.name} in {self.folder}>'\n"
+    "    def find_spec(self, fullname, path=None, target=None):\n"
+    "        if fullname != self.name:\n"
+    "            return None\n"
+    "        finder = FileFinder(self.folder, (SourceFileLoader, SOURCE_SUFFIXES),\n"
+    "                            (SourcelessFileLoader, BYTECODE_SUFFIXES))\n"
+    "        return finder.find_spec(fullname, target)\n"
+    "def forget_folders(package):\n"
+    "    'Drop the path-cache entries of the package folders and of those below them.'\n"
+    "    for folder in list(getattr(package, '__path__', ())):\n"
+    "        for key in [k for k in sys.path_importer_cache if isinstance(k, str)\n"
+    "                    and (k == folder or k.startswith(folder + '/'))]:\n"
+    "            sys.path_importer_cache.pop(key, None)\n";
+
+static PyObject *helpers; /* the namespace of HELPERS, made once per binary (under the GIL) */
+
+static PyObject *helper(const char *name) {
+    if (!helpers) {
+        PyObject *builtins = py.PyImport_ImportModule("builtins");
+        PyObject *exec = builtins ? py.PyObject_GetAttrString(builtins, "exec") : NULL;
+        PyObject *namespace = py.PyDict_New();
+        PyObject *items[] = {py.PyUnicode_FromString(HELPERS), namespace};
+        if (namespace) py.Py_IncRef(namespace);
+        PyObject *args = tuple_of(2, items);
+        PyObject *done = exec && args ? py.PyObject_Call(exec, args, NULL) : NULL;
+        if (done && !helpers) helpers = namespace, namespace = NULL; /* another thread may have */
+        PyObject *owned[] = {builtins, exec, args, done, namespace};
+        for (size_t i = 0; i < sizeof owned / sizeof *owned; ++i)
+            if (owned[i]) py.Py_DecRef(owned[i]);
+        if (!helpers) return NULL;
+    }
+    return py.PyDict_GetItemString(helpers, name); /* borrowed */
+}
+
+static long package_count(PyObject *package) {
+    PyObject *count = py.PyObject_GetAttrString(package, PACKAGE_COUNT);
+    long n = count ? py.PyLong_AsLong(count) : 0;
+    if (count) py.Py_DecRef(count);
+    py.PyErr_Clear();
+    return n;
+}
+
+static void set_package_count(PyObject *package, long n) {
+    PyObject *count = py.PyLong_FromLong(n);
+    if (!count || py.PyObject_SetAttrString(package, PACKAGE_COUNT, count) != 0) py.PyErr_Clear();
+    if (count) py.Py_DecRef(count);
+}
+
+/* Take the package ``top`` and its submodules out of sys.modules, and its folders out of the
+ * path cache. The modules are held until all are out, so that no finalizer runs (and lets
+ * another thread in) while sys.modules holds part of the package. */
+static void purge_package(const char *top, PyObject *package) {
+    PyObject *modules = py.PySys_GetObject("modules"); /* borrowed */
+    PyObject *keys = modules ? py.PyDict_Keys(modules) : NULL;
+    Py_ssize_t n = keys ? py.PyList_Size(keys) : 0;
+    PyObject **held = n > 0 ? calloc((size_t)n, sizeof *held) : NULL;
+    size_t top_length = strlen(top), n_held = 0;
+    for (Py_ssize_t i = 0; held && i < n; ++i) {
+        PyObject *key = py.PyList_GetItem(keys, i); /* borrowed */
+        const char *name = key ? py.PyUnicode_AsUTF8AndSize(key, NULL) : NULL;
+        if (!name) {
+            py.PyErr_Clear();
+            continue;
+        }
+        if (strncmp(name, top, top_length) != 0 || (name[top_length] && name[top_length] != '.'))
+            continue;
+        PyObject *module = py.PyDict_GetItemString(modules, name); /* borrowed */
+        if (!module) continue;
+        py.Py_IncRef(module);
+        held[n_held++] = module;
+        if (py.PyDict_DelItem(modules, key) != 0) py.PyErr_Clear();
+    }
+    PyObject *forget = package ? helper("forget_folders") : NULL;
+    if (forget) {
+        py.Py_IncRef(package);
+        PyObject *items[] = {package};
+        PyObject *done = py.PyObject_Call(forget, tuple_of(1, items), NULL);
+        if (done) py.Py_DecRef(done);
+    }
+    py.PyErr_Clear();
+    for (size_t i = 0; i < n_held; ++i) py.Py_DecRef(held[i]);
+    free(held);
+    if (keys) py.Py_DecRef(keys);
+}
+
+/* Remove ``item`` (by identity) from ``list``. */
+static void remove_item(PyObject *list, PyObject *item) {
+    Py_ssize_t n = list ? py.PyList_Size(list) : 0;
+    for (Py_ssize_t i = 0; i < n; ++i)
+        if (py.PyList_GetItem(list, i) == item) {
+            py.PyList_SetSlice(list, i, i + 1, NULL);
+            return;
+        }
+}
+
+/* Import ``module`` of the package named by its first component, from s->resources alone, and
+ * count this instance as a user of the package (s->package); a new reference, or NULL with the
+ * exception pending. */
+static PyObject *import_slave_module(Slave *s, const char *module) {
+    snprintf(s->package_name, sizeof s->package_name, "%.*s", (int)strcspn(module, "."), module);
+    PyObject *make = helper("OnePackageFinder");
+    PyObject *items[] = {py.PyUnicode_FromString(s->package_name),
+                         py.PyUnicode_FromString(s->resources)};
+    PyObject *args = tuple_of(2, items);
+    PyObject *finder = make && args ? py.PyObject_Call(make, args, NULL) : NULL;
+    if (args) py.Py_DecRef(args);
+    PyObject *meta_path = py.PySys_GetObject("meta_path"); /* borrowed */
+    if (!finder || !meta_path || py.PyList_Insert(meta_path, 0, finder) != 0) {
+        if (finder) py.Py_DecRef(finder);
+        return NULL;
+    }
+    PyObject *imported = NULL, *package = NULL;
+    /* A package that its last instance freed on another thread during this import's final
+     * Python code has left sys.modules again: import it anew. */
+    for (int attempt = 0; attempt < 3 && !package; ++attempt) {
+        if (imported) py.Py_DecRef(imported);
+        imported = py.PyImport_ImportModule(module);
+        if (!imported) break;
+        /* C only from the import's return to the count: no other thread runs in between. */
+        PyObject *modules = py.PySys_GetObject("modules");
+        package = modules ? py.PyDict_GetItemString(modules, s->package_name) : NULL;
+    }
+    remove_item(meta_path, finder);
+    py.Py_DecRef(finder);
+    if (package) {
+        set_package_count(package, package_count(package) + 1);
+        py.Py_IncRef(package);
+        s->package = package;
+        return imported;
+    }
+    if (imported) py.Py_DecRef(imported);
+    /* Failed: what the import left of a package no instance uses goes (the error stays). */
+    PyObject *type = NULL, *value = NULL, *traceback = NULL;
+    py.PyErr_Fetch(&type, &value, &traceback);
+    PyObject *modules = py.PySys_GetObject("modules");
+    PyObject *left = modules ? py.PyDict_GetItemString(modules, s->package_name) : NULL;
+    if (left && package_count(left) <= 0) purge_package(s->package_name, left);
+    py.PyErr_Restore(type, value, traceback);
+    return NULL;
+}
+
+/* This instance no longer uses its package: the last user takes it out of the import state. */
+static void release_package(Slave *s) {
+    PyObject *package = s->package;
+    if (!package) return;
+    s->package = NULL;
+    long n = package_count(package) - 1;
+    set_package_count(package, n);
+    PyObject *modules = py.PySys_GetObject("modules");
+    if (n <= 0 && modules && py.PyDict_GetItemString(modules, s->package_name) == package)
+        purge_package(s->package_name, package);
+    py.Py_DecRef(package);
+    py.PyErr_Clear();
 }
 
 static int instantiate(Slave *s) {
@@ -142,8 +324,7 @@ int slave_create(Slave *s, const char *module, const char *cls) {
     GIL_TAKE;
     int ok = 0;
     PyObject *imported = NULL;
-    if (!put_on_sys_path(s->resources)) report_exception(s, "putting the resources on sys.path");
-    else if (!(imported = py.PyImport_ImportModule(module))) report_exception(s, "importing the slave module");
+    if (!(imported = import_slave_module(s, module))) report_exception(s, "importing the slave module");
     else if (!(s->cls = py.PyObject_GetAttrString(imported, cls))) report_exception(s, "finding the slave class");
     else ok = instantiate(s);
     if (imported) py.Py_DecRef(imported);
@@ -180,6 +361,7 @@ void slave_destroy(Slave *s) {
     for (size_t i = 0; i < sizeof owned / sizeof *owned; ++i)
         if (owned[i]) py.Py_DecRef(owned[i]);
     s->object = s->log_queue = s->strings = s->cls = NULL;
+    release_package(s);
     GIL_GIVE;
 }
 

@@ -28,6 +28,8 @@ typedef struct {
     PyObject *strings;   /* the strings the last fmi2GetString returned, kept alive */
     PyObject *step;      /* the instance's bound _fmi_step and _fmi_sync */
     PyObject *sync;
+    PyObject *package;   /* the FMU's package (see slave_bridge.c), counted as used by this instance */
+    char package_name[256];
     PyObject **vr_objects[3]; /* per type (Real, Integer, Boolean) and slot: its value reference */
     size_t *computed[3];      /* per type: the slots the model computes, in slot order */
     size_t n_computed[3];
@@ -39,8 +41,9 @@ typedef struct {
     int visible;
 } Slave;
 
-/* Import ``module``, take its class ``cls`` and make an instance, with ``resources`` first on
- * sys.path. 1 on success; else 0, reported. */
+/* Import ``module`` from its package in ``resources`` (found there alone: nothing is put on
+ * sys.path), take its class ``cls`` and make an instance. 1 on success; else 0, reported.
+ * slave_destroy of the last instance of the package takes it out of sys.modules. */
 int slave_create(Slave *s, const char *module, const char *cls);
 /* A new instance of the same class, as fmi2Reset needs (pythonfmu does the same). */
 int slave_renew(Slave *s);
