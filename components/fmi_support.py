@@ -623,14 +623,22 @@ class GuardedSlave(Fmi2Slave):
         return self._take_step(current_time, step_size)
 
     # --- life cycle and state ----------------------------------------------------------------
+    #: What every state of :meth:`_get_fmu_state` holds besides the slave's own entries.
+    _STATE_KEYS = ("__vars__", "time", "failure", "ready")
+
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
-        """The state in serialized bytes, or None when they are not one (refused on restore)."""
+        """The state in serialized bytes, decoded at once; None when they are not one (the C
+        front end then refuses fmi2DeSerializeFMUstate with fmi2Error)."""
         try:
             decoded = json.loads(state.decode("utf-8"))
         except Exception:  # noqa: BLE001 - nothing may reach the C side
             return None
-        return decoded if isinstance(decoded, dict) else None
+        if not (isinstance(decoded, dict) and all(k in decoded for k in GuardedSlave._STATE_KEYS)
+                and isinstance(decoded["__vars__"], dict)
+                and all(isinstance(v, list) for v in decoded["__vars__"].values())):
+            return None
+        return decoded
 
     @guarded()
     def _get_fmu_state(self):
@@ -638,12 +646,27 @@ class GuardedSlave(Fmi2Slave):
                                     "ready": self.ready, "initializing": self._initializing,
                                     **self._internal()})
 
-    @guarded()
-    def _set_fmu_state(self, state):
-        if not (isinstance(state, dict) and "__vars__" in state):
+    @guarded(False, sticky=False)
+    def _set_fmu_state(self, state) -> bool:
+        """Restore ``state``; False (logged, the instance left as it was) if it is not one of
+        this FMU's states or cannot be restored."""
+        table = self.table
+        if not (isinstance(state, dict) and all(k in state for k in self._STATE_KEYS)
+                and isinstance(state["__vars__"], dict)
+                and all(k in table.arrays and len(v) == len(table.arrays[k])
+                        for k, v in state["__vars__"].items())):
             self.log(f"{self.instance_name}: fmi2SetFMUstate refused: not a state of this FMU",
                      Fmi2Status.error)
-            return
+            return False
+        backup = self._get_fmu_state()
+        try:
+            self._apply_fmu_state(state)
+        except Exception:
+            self._apply_fmu_state(backup)  # as it was
+            raise
+        return True
+
+    def _apply_fmu_state(self, state) -> None:
         internal = self.table.restore(state)
         self._time = float(internal.pop("time"))
         self.failure = internal.pop("failure")

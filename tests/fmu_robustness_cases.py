@@ -122,6 +122,70 @@ def corrupt_or_foreign_state(name: str) -> dict:
     return {"statuses": statuses, "ok": ok}
 
 
+#: The front end's serialized frame (components/native/fmi2_api.c, Frame): magic, GUID hash,
+#: phase, time, payload length (8 bytes each), the slave's bytes, then an FNV-1a checksum.
+FRAME_HEAD = 40
+
+
+def fnv1a(data: bytes) -> int:
+    h = 14695981039346656037
+    for byte in data:
+        h = ((h ^ byte) * 1099511628211) % 2**64
+    return h
+
+
+def reframed(blob: bytes, payload: bytes) -> bytes:
+    """The serialized state ``blob`` with ``payload`` in place of the slave's bytes, its length
+    and checksum rebuilt: bytes that pass every check of the frame."""
+    body = blob[:32] + len(payload).to_bytes(8, "little") + payload
+    return body + fnv1a(body).to_bytes(8, "little")
+
+
+def rechecksummed_foreign_state(name: str) -> dict:
+    """A re-checksummed frame around bytes the slave cannot decode, deserialized into a new
+    state and over a state made before; then that state restored, and the instance stepped."""
+    fmu = open_fmu(name)
+    init(fmu)
+    for k in range(3):
+        fmu.doStep(k * 1e-3, 1e-3)
+    md = _DIRS[name][0]
+    outputs = [v.valueReference for v in md.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    state = fmu.getFMUstate()
+    blob = bytes(fmu.serializeFMUstate(state))
+    payload = blob[FRAME_HEAD:-8]
+    before = list(fmu.getReal(outputs))
+    kept = fmu.getFMUstate()
+    result = {"frame_rebuilt_right": reframed(blob, payload) == blob, "new": {}, "over": {},
+              "values_kept": [], "restore_kept": {}}
+    for label, foreign in (("garbage!", b"garbage!"), ("zeros", bytes(len(payload))),
+                           ("truncated", payload[:len(payload) // 2])):
+        data = reframed(blob, foreign)
+        result["new"][label] = st(fmu.deSerializeFMUstate, data)
+        result["values_kept"].append(list(fmu.getReal(outputs)) == before)
+        fmu.setFMUstate(state)  # leaves the error state
+        buf = (c_char * len(data)).from_buffer_copy(data)
+        result["over"][label] = st(fmu.fmi2DeSerializeFMUstate, fmu.component, buf, len(data),
+                                   byref(kept))
+        result["restore_kept"][label] = st(fmu.setFMUstate, kept)  # its content is kept
+    result["step"] = st(fmu.doStep, 3e-3, 1e-3)
+    fmu.freeFMUstate(kept)
+    fmu.freeFMUstate(state)
+    fmu.terminate()
+    fmu.freeInstance()
+    return result
+
+
+def nan_tolerance(name: str) -> dict:
+    """fmi2SetupExperiment with a NaN tolerance (toleranceDefined), then with none."""
+    fmu = open_fmu(name)
+    nan = st(fmu.fmi2SetupExperiment, fmu.component, 1, float("nan"), 0.0, 0, 0.0)
+    fmu.reset()
+    fine = st(fmu.fmi2SetupExperiment, fmu.component, 1, 1e-6, 0.0, 0, 0.0)
+    fmu.freeInstance()
+    return {"nan": nan, "fine": fine}
+
+
 def huge_steps() -> dict:
     out = {}
     plant = open_fmu("CdprPlant")
@@ -336,7 +400,8 @@ CASES = {f.__name__: f for f in (
     wrong_value_references, error_names_the_call, corrupt_or_foreign_state, huge_steps,
     refused_input_and_state_restore, input_makes_an_output_infinite,
     printf_directives_in_the_instance_name, debug_logging_categories, illegal_call_order,
-    reused_states_and_instances, one_step_of_each, stepped_state_restored_in_initialization)}
+    reused_states_and_instances, one_step_of_each, stepped_state_restored_in_initialization,
+    rechecksummed_foreign_state, nan_tolerance)}
 
 
 def main(argv: list[str]) -> int:

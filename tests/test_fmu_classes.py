@@ -365,3 +365,24 @@ def test_an_undeclared_initial_dependency_is_found():
 
     found = undeclared_initial_dependencies(Forgetful, **{"q_ref[1]": 1.0})
     assert found == [("Kp[1]", "zeta_m[1]")]
+
+
+def test_a_state_the_slave_cannot_use_is_refused_and_leaves_it_as_it_was():
+    """Bytes that are not a state decode to None (the front end then refuses
+    fmi2DeSerializeFMUstate); a restore of something that is not a state of this slave, or of
+    another slave's state, answers False and changes nothing (fmi2SetFMUstate: fmi2Error)."""
+    plant = make(CdprPlant)
+    plant.enter_initialization_mode()
+    plant.exit_initialization_mode()
+    for k in range(5):
+        assert plant.do_step(k * 1e-3, 1e-3)
+    blob = CdprPlant._fmu_state_to_bytes(plant._get_fmu_state())
+    for foreign in (b"garbage!", bytes(len(blob)), blob[:len(blob) // 2], b"{}", b"[1, 2]"):
+        assert CdprPlant._fmu_state_from_bytes(foreign) is None, foreign[:20]
+    before = CdprPlant._fmu_state_to_bytes(plant._get_fmu_state())
+    pid_state = make(CdprPid)._get_fmu_state()
+    for not_ours in (None, {"__vars__": {}}, pid_state):
+        assert plant._set_fmu_state(not_ours) is False
+        assert CdprPlant._fmu_state_to_bytes(plant._get_fmu_state()) == before
+        assert plant.failure is None
+    assert plant._set_fmu_state(CdprPlant._fmu_state_from_bytes(blob)) is True

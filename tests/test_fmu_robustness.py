@@ -79,6 +79,31 @@ def test_corrupt_or_foreign_state_bytes_are_errors(paths, name):
     assert len(result["statuses"]) == 6 and result["ok"] == 0
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_a_rechecksummed_frame_around_foreign_bytes_is_refused(paths, name):
+    """Bytes that pass every check of the frame (magic, GUID, length, checksum rebuilt) around a
+    payload the slave cannot decode (b"garbage!", zeros, half a payload): fmi2DeSerializeFMUstate
+    decodes them at once and returns fmi2Error, into a new state and over one made before, whose
+    content stays (restoring it is fmi2OK); the instance's values are as they were."""
+    result, out = run_case(paths, "rechecksummed_foreign_state", name)
+    assert result["frame_rebuilt_right"], result
+    assert result["new"] == {k: ERROR for k in ("garbage!", "zeros", "truncated")}, result
+    assert result["over"] == result["new"], result
+    assert set(result["restore_kept"].values()) == {0} and result["step"] == 0, result
+    assert result["values_kept"] == [True] * 3, result
+    assert "the slave cannot decode them" in out
+    assert "refused: not a state of this FMU" not in out  # never reaches fmi2SetFMUstate
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_nan_tolerance_is_refused(paths, name):
+    """fmi2SetupExperiment(toleranceDefined = true, tolerance = NaN) is fmi2Error, as NaN start
+    and stop times are; a finite positive tolerance is fine."""
+    result, out = run_case(paths, "nan_tolerance", name)
+    assert result == {"nan": ERROR, "fine": 0}, result
+    assert "tolerance nan is not a finite number > 0" in out
+
+
 def test_huge_steps_return_at_once(paths):
     """The RK4 substeps of one step are bounded (plant.MAX_SUBSTEPS): a step that would need
     more is refused with fmi2Discard, at once, and its message names h and h_max."""

@@ -455,6 +455,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     if (stopTimeDefined && !(stopTime >= startTime))
         return refuse(in, SETUP_EXPERIMENT, "stopTime %g s is before startTime %g s", stopTime,
                       startTime);
+    if (toleranceDefined && !(isfinite(tolerance) && tolerance > 0.0))
+        return refuse(in, SETUP_EXPERIMENT, "tolerance %g is not a finite number > 0", tolerance);
     fmi2Status status = called(in, slave_setup_experiment(&in->slave, startTime, stopTimeDefined,
                                                           stopTime, toleranceDefined, tolerance));
     if (status <= fmi2Warning) in->time = in->last_successful_time = startTime;
@@ -658,11 +660,15 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     State *s = filled_state(in, state, SET_STATE);
     if (!s) return fmi2Error;
     Phase before = in->phase;
-    in->phase = s->phase;
-    values_clear_dirty(&in->values); /* the restored state replaces what was set */
-    int ok = slave_set_state(&in->slave, s->inner) && slave_pull_all(&in->slave, &in->values);
-    if (!ok) in->phase = before;
-    else {
+    /* A state the slave refuses leaves the instance as it was, values set included. */
+    int ok = slave_set_state(&in->slave, s->inner);
+    if (ok) {
+        in->phase = s->phase;
+        values_clear_dirty(&in->values); /* the restored state replaces what was set */
+        ok = slave_pull_all(&in->slave, &in->values);
+        if (!ok) in->phase = before;
+    }
+    if (ok) {
         in->time = s->time;
         in->stale = s->phase == INITIALIZATION;
     }
@@ -747,14 +753,18 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     Frame frame;
     const char *problem = frame_problem(in, serializedState, size, &frame);
     if (problem) return refuse(in, DESERIALIZE, "%s (%zu bytes)", problem, size);
-    State *s = state_to_fill(in, *state, DESERIALIZE);
-    if (!s) return fmi2Error;
+    if (*state && !own_state(in, *state, DESERIALIZE)) return fmi2Error;
+    /* decoded first: bytes the slave refuses leave a state passed in to be overwritten as it was */
+    PyObject *inner = NULL;
     fmi2Status status = called(in, slave_deserialize(&in->slave, serializedState + sizeof(Frame),
-                                                     (size_t)frame.length, &s->inner));
-    if (status > fmi2Warning) {
-        if (!*state) drop_state(in, s);
-        return status;
+                                                     (size_t)frame.length, &inner));
+    if (status > fmi2Warning) return status;
+    State *s = state_to_fill(in, *state, DESERIALIZE);
+    if (!s) {
+        slave_free_state(inner);
+        return fmi2Error;
     }
+    s->inner = inner;
     s->phase = (Phase)frame.phase;
     s->time = frame.time;
     *state = s;

@@ -602,7 +602,11 @@ int slave_set_state(Slave *s, PyObject *state) {
     GIL_TAKE;
     py.Py_IncRef(state);
     PyObject *items[] = {state};
-    int ok = call_result(invoke(s, s->object, "_set_fmu_state", tuple_of(1, items)));
+    /* the slave answers whether it restored the state (it logged why not) */
+    PyObject *restored = invoke(s, s->object, "_set_fmu_state", tuple_of(1, items));
+    int ok = restored && py.PyObject_IsTrue(restored) == 1;
+    if (restored) py.Py_DecRef(restored);
+    py.PyErr_Clear();
     GIL_GIVE;
     return ok;
 }
@@ -635,6 +639,14 @@ int slave_deserialize(Slave *s, const char *bytes, size_t size, PyObject **state
     GIL_TAKE;
     PyObject *items[] = {py.PyBytes_FromStringAndSize(bytes, (Py_ssize_t)size)};
     *state = invoke(s, s->cls, "_fmu_state_from_bytes", tuple_of(1, items));
+    if (*state == py.None) { /* decoded at once: bytes the slave cannot decode are no state */
+        py.Py_DecRef(*state);
+        *state = NULL;
+        char message[1200];
+        snprintf(message, sizeof message, "%s: fmi2DeSerializeFMUstate refused: the bytes are "
+                 "framed as a state of this FMU, but the slave cannot decode them", s->instance_name);
+        emit(s, BRIDGE_ERROR, "logStatusError", message);
+    }
     GIL_GIVE;
     return *state != NULL;
 }

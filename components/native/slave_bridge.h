@@ -71,12 +71,14 @@ int slave_sync(Slave *s, Values *v);
  * Returns 1 if the step was taken, 0 if refused or it raised (*raised tells which). */
 int slave_step(Slave *s, Values *v, double t, double h, int *raised);
 
-/* FMU states are the slave's own Python objects, held by reference. */
+/* FMU states are the slave's own Python objects, held by reference. slave_set_state is 0 when
+ * the slave refused the state (and left itself as it was). */
 int slave_get_state(Slave *s, PyObject **state);
 int slave_set_state(Slave *s, PyObject *state);
 void slave_free_state(PyObject *state);
 /* The serialized bytes: *size only when bytes is NULL, else exactly size bytes into it. */
 int slave_serialize(Slave *s, PyObject *state, char *bytes, size_t *size);
+/* The slave decodes the bytes at once: 0 (reported) if they are not one of its states. */
 int slave_deserialize(Slave *s, const char *bytes, size_t size, PyObject **state);
 
 #endif
