@@ -156,6 +156,29 @@ def test_no_python_found_is_one_clear_message(c_master, hiding, tmp_path, fmu_di
     assert "pid: fmi2Instantiate failed" in proc.stderr
 
 
+def test_relative_and_writable_path_folders_are_skipped_and_named(c_master, hiding, tmp_path,
+                                                                  fmu_dir):
+    """PATH holds a relative folder and a world-writable one, each with a python3 in it, before
+    the system folders; every CPython hidden. Neither python3 is tried: the message that lists
+    the candidates names both folders as skipped, and why."""
+    workdir, system = pid_alone(tmp_path, fmu_dir)
+    fake = "#!/bin/sh\nexit 0\n"
+    (workdir / "bin").mkdir()
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    for folder in (workdir / "bin", shared):
+        (folder / "python3").write_text(fake)
+        (folder / "python3").chmod(0o755)
+    shared.chmod(0o777)
+    env = {"PATH": f"bin:{shared}:/usr/bin:/bin"}
+    proc = run_hidden(hiding, [str(c_master), str(system), str(workdir / "x.csv")], env, workdir)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr.count("no usable Python runtime") == 1, proc.stderr
+    assert "PATH: skipped 'bin': a relative folder" in proc.stderr, proc.stderr
+    assert f"PATH: skipped {shared}: writable by its group or by others" in proc.stderr, proc.stderr
+    assert f"{shared}/python3" not in proc.stderr and "bin/python3" not in proc.stderr, proc.stderr
+
+
 def test_a_bad_pyfmu_python_is_one_clear_message(c_master, tmp_path, fmu_dir):
     """PYFMU_PYTHON naming nothing usable is said once, with the value, and not searched past."""
     workdir, system = pid_alone(tmp_path, fmu_dir)

@@ -181,6 +181,17 @@ static int from_embedded(Candidate *c, const char *resources_dir, Notes *notes) 
     return 1;
 }
 
+/* The PATH folders that were not searched, for the message that names the runtime in use. */
+static char path_skipped[2048];
+
+static void note_skipped(const char *format, const char *dir, const char *why) {
+    size_t used = strlen(path_skipped);
+    if (used >= sizeof path_skipped - 1) return;
+    snprintf(path_skipped + used, sizeof path_skipped - used, "%s", used ? ", " : "");
+    used = strlen(path_skipped);
+    snprintf(path_skipped + used, sizeof path_skipped - used, format, dir, why);
+}
+
 static int from_path(Candidate *c, Notes *notes) {
     const char *path = getenv("PATH");
     if (!path || !*path) {
@@ -191,6 +202,19 @@ static int from_path(Candidate *c, Notes *notes) {
     snprintf(dirs, sizeof dirs, "%s", path);
     char *save = NULL;
     for (char *dir = strtok_r(dirs, ":", &save); dir; dir = strtok_r(NULL, ":", &save)) {
+        /* A relative folder names whatever the current directory holds, and a folder that its
+         * group or others may write to can hold anyone's python3: neither is searched. */
+        struct stat st;
+        const char *why = dir[0] != '/' ? "a relative folder"
+                          : stat(dir, &st) == 0 && (st.st_mode & (S_IWGRP | S_IWOTH))
+                              ? "writable by its group or by others"
+                              : NULL;
+        if (why) {
+            note(notes, dir[0] != '/' ? "  PATH: skipped '%s': %s\n" : "  PATH: skipped %s: %s\n",
+                 dir, why);
+            note_skipped(dir[0] != '/' ? "'%s' (%s)" : "%s (%s)", dir, why);
+            continue;
+        }
         char exe[PATH_MAX];
         snprintf(exe, sizeof exe, "%.4000s/python3", dir);
         if (access(exe, X_OK) == 0) return from_executable(c, exe, "python3 on PATH", notes);
@@ -332,8 +356,9 @@ static const char *version(void) {
 
 /* Say which runtime was started, here and (as sys._pyfmu_runtime) to the other front ends. */
 static void describe(const Candidate *c) {
-    snprintf(started_with, sizeof started_with, "Python %s from %s (%.3000s, home %.3000s)",
-             version(), c->origin, c->libpython, c->home);
+    snprintf(started_with, sizeof started_with, "Python %s from %s (%.3000s, home %.3000s)%s%.1900s",
+             version(), c->origin, c->libpython, c->home,
+             path_skipped[0] ? "; PATH folders skipped: " : "", path_skipped);
     PyGILState_STATE gil = py.PyGILState_Ensure();
     PyObject *text = py.PyUnicode_FromString(started_with);
     if (!text || py.PySys_SetObject(RUNTIME_NOTE, text) != 0) py.PyErr_Clear();

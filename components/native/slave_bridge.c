@@ -117,8 +117,10 @@ static int call_result(PyObject *result) {
  *  - Instances of one build (here, or in another copy of this binary: each FMU unzipped has its
  *    own, with its own statics) share the package in sys.modules; their count is kept on the
  *    package module itself (PACKAGE_COUNT), changed only by C code that holds the GIL and runs no
- *    Python code between reading and writing it. When it drops to 0 the package and its
- *    submodules leave sys.modules, and the path-cache entries of its folders go too.
+ *    Python code between reading and writing it. When it drops to 0 and no instance is importing
+ *    the package at that moment (one waiting on the import lock while another instance of the
+ *    build was freed on its thread), the package and its submodules leave sys.modules, and the
+ *    path-cache entries of its folders go too.
  */
 #define PACKAGE_COUNT "_pyfmu_instances"
 
@@ -134,6 +136,7 @@ static const char HELPERS[] =
     "    'Finds the package ``name`` in ``folder``, and nothing else (for sys.meta_path).'\n"
     "    def __init__(self, name, folder):\n"
     "        self.name, self.folder = name, folder\n"
+    "        self.pyfmu_package = name  # an import of it is under way (see pending_import)\n"
     "    def __repr__(self):\n"
     "        return f'<pyfmu finder of {self.name} in {self.folder}>'\n"
     "    def find_spec(self, fullname, path=None, target=None):\n"
@@ -220,6 +223,36 @@ static void purge_package(const char *top, PyObject *package) {
     if (keys) py.Py_DecRef(keys);
 }
 
+/* Whether another instance is importing the package ``top`` now (its finder is on
+ * sys.meta_path): that instance counts itself once its import is done, so the package stays. */
+static int pending_import(const char *top) {
+    PyObject *meta_path = py.PySys_GetObject("meta_path"); /* borrowed */
+    Py_ssize_t n = meta_path ? py.PyList_Size(meta_path) : 0;
+    int pending = 0;
+    for (Py_ssize_t i = 0; !pending && i < n; ++i) {
+        PyObject *finder = py.PyList_GetItem(meta_path, i); /* borrowed */
+        if (finder) py.Py_IncRef(finder);
+        PyObject *name = finder ? py.PyObject_GetAttrString(finder, "pyfmu_package") : NULL;
+        const char *text = name ? py.PyUnicode_AsUTF8AndSize(name, NULL) : NULL;
+        pending = text && strcmp(text, top) == 0;
+        if (name) py.Py_DecRef(name);
+        if (finder) py.Py_DecRef(finder);
+        py.PyErr_Clear();
+        n = py.PyList_Size(meta_path); /* a lookup may have run Python code */
+    }
+    return pending;
+}
+
+/* Take the package out of the import state if no instance uses or is importing it. The count is
+ * read again after the last Python code (in pending_import): from there to the purge only C
+ * runs, so no other thread can start to use the package in between. */
+static void purge_if_unused(const char *top, PyObject *package) {
+    if (package_count(package) > 0 || pending_import(top)) return;
+    PyObject *modules = py.PySys_GetObject("modules");
+    if (package_count(package) <= 0 && modules && py.PyDict_GetItemString(modules, top) == package)
+        purge_package(top, package);
+}
+
 /* Remove ``item`` (by identity) from ``list``. */
 static void remove_item(PyObject *list, PyObject *item) {
     Py_ssize_t n = list ? py.PyList_Size(list) : 0;
@@ -271,7 +304,11 @@ static PyObject *import_slave_module(Slave *s, const char *module) {
     py.PyErr_Fetch(&type, &value, &traceback);
     PyObject *modules = py.PySys_GetObject("modules");
     PyObject *left = modules ? py.PyDict_GetItemString(modules, s->package_name) : NULL;
-    if (left && package_count(left) <= 0) purge_package(s->package_name, left);
+    if (left) {
+        py.Py_IncRef(left);
+        purge_if_unused(s->package_name, left);
+        py.Py_DecRef(left);
+    }
     py.PyErr_Restore(type, value, traceback);
     return NULL;
 }
@@ -281,11 +318,8 @@ static void release_package(Slave *s) {
     PyObject *package = s->package;
     if (!package) return;
     s->package = NULL;
-    long n = package_count(package) - 1;
-    set_package_count(package, n);
-    PyObject *modules = py.PySys_GetObject("modules");
-    if (n <= 0 && modules && py.PyDict_GetItemString(modules, s->package_name) == package)
-        purge_package(s->package_name, package);
+    set_package_count(package, package_count(package) - 1);
+    purge_if_unused(s->package_name, package);
     py.Py_DecRef(package);
     py.PyErr_Clear();
 }
