@@ -61,6 +61,9 @@ C_SOURCE = r"""
  *   LEAK_STATE     every FMU state holds a 256 KiB buffer that fmi2FreeFMUstate does not free
  *   SET_FEEDTHROUGH fmi2SetReal of u sets y at once, though Outputs lists no dependency of y
  *   DISCARD_FOREIGN fmi2DeSerializeFMUstate answers foreign bytes with fmi2Discard
+ *   SILENT_SET_REFUSAL fmi2DeSerializeFMUstate checks the frame only; fmi2SetFMUstate of a
+ *                  state it cannot use logs an error and returns fmi2OK
+ *   NAN_SETUP      fmi2SetupExperiment takes a NaN tolerance, startTime or stopTime
  * and, to behave as the Modelica Reference FMUs do (none of it a defect by FMI 2.0):
  *   FEEDTHROUGH    fmi2DoStep sets y = u (a feed-through, as Feedthrough.fmu)
  *   SIZE_ONLY_DESERIALIZE fmi2DeSerializeFMUstate checks the length only (as all six)
@@ -143,6 +146,11 @@ FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefin
         fmi2Real tol, fmi2Real start, fmi2Boolean stopDefined, fmi2Real stop) {
     Inst* m = (Inst*) c;
     ALLOWED(m, m->v.mode == INSTANTIATED, "fmi2SetupExperiment");
+#ifndef NAN_SETUP
+    if (isnan(start) || (tolDefined && isnan(tol)) || (stopDefined && isnan(stop))) {
+        say(m, fmi2Error, "a NaN time or tolerance"); return fmi2Error;
+    }
+#endif
     m->v.t = start; return fmi2OK;
 }
 FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
@@ -249,9 +257,16 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) {
     if (!*s) return fmi2Error;
     memcpy(*s, &m->v, sizeof(Vars)); return fmi2OK;
 }
+/* A state's content as this FMU makes it: a known mode and a time constant > 0. */
+static int usable(const Vars* v) {
+    return v->T > 0 && v->mode >= INSTANTIATED && v->mode <= TERMINATED;
+}
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     Inst* m = (Inst*) c;
     if (!s) return fmi2Error;
+#ifdef SILENT_SET_REFUSAL
+    if (!usable((const Vars*) s)) { say(m, fmi2Error, "not a state of this FMU"); return fmi2OK; }
+#endif
 #ifndef LEAKY_STATE
     memcpy(&m->v, s, sizeof(Vars));
 #endif
@@ -302,6 +317,11 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b
     if (n != sizeof(Vars) || h != fnv((const unsigned char*) b, 8 + sizeof(Vars))) {
         say(m, fmi2Error, "serialized state corrupt"); return FOREIGN;
     }
+#if !defined(SIZE_ONLY_DESERIALIZE) && !defined(SILENT_SET_REFUSAL)
+    if (!usable((const Vars*) (b + 8))) {  /* decoded at once */
+        say(m, fmi2Error, "not a state of this FMU"); return FOREIGN;
+    }
+#endif
 #endif
     (void) n; (void) h;
     if (!*s) *s = malloc(sizeof(Vars));
@@ -490,6 +510,18 @@ DEFECTS = [
            "exercise.allowed-status", "error",
            "fmi2DeSerializeFMUstate with the first 26 of 52 bytes: fmi2DeSerializeFMUstate "
            "returned fmi2Discard, which only fmi2Set<type> and fmi2DoStep may return"),
+    # bytes in the FMU's own frame around zeros: fmi2DeSerializeFMUstate takes them, and
+    # fmi2SetFMUstate logs that it refuses them but returns fmi2OK: an error (and the
+    # deserializer that let them through a warning)
+    Planted("SILENT_SET_REFUSAL", {"corrupt-state"}, set(), "corrupt-state",
+            "exercise.set-state-truthful", "error",
+            "fmi2DeSerializeFMUstate with the FMU's frame (FNV-1a 32 rebuilt) around 40 zero "
+            "bytes: fmi2SetFMUstate of it returned fmi2OK while it logged an error"),
+    # a NaN tolerance taken with fmi2OK: robustness only, a warning
+    Planted("NAN_SETUP", set(), {"setup-arguments"}, "setup-arguments",
+            "exercise.setup-finite", "warning",
+            "fmi2SetupExperiment with a NaN tolerance (toleranceDefined): returned fmi2OK, "
+            "expected fmi2Error"),
     # an output that follows an input at once, with no dependency on it in ModelStructure:
     # masters that order FMUs by the lists (OMSimulator) would use a stale value: an error
     Planted("SET_FEEDTHROUGH", {"dependencies"}, set(), "dependencies",
@@ -534,7 +566,7 @@ def test_as_the_reference_fmus_passes_with_warnings(lag_dir, tmp_path):
     proc = cli("--exercise", "--sequences", 3, "--junit", junit, fmu)
     out = proc.stdout
     assert proc.returncode == 0, out
-    assert f"{fmu}: exercise: 11 passed, 0 failed, 0 skipped; 0 errors, 4 warnings" in out
+    assert f"{fmu}: exercise: 12 passed, 0 failed, 0 skipped; 0 errors, 5 warnings" in out
     assert ("       warning [exercise.non-finite-output]: nan into u: output y is nan and every "
             "call returned fmi2OK: the non-finite value came out silently (robustness, beyond "
             "FMI 2.0 §2.1.3)") in out
@@ -542,8 +574,8 @@ def test_as_the_reference_fmus_passes_with_warnings(lag_dir, tmp_path):
             "random bytes (seed 0): returned fmi2OK, expected fmi2Error (robustness, beyond "
             "FMI 2.0 §2.1.8)") in out
     assert "exercise.state-bytes-length" not in out  # other lengths it refuses
-    assert out.rstrip().endswith("exercise passed: 1 FMU(s), checks 11 passed, 0 failed, "
-                                 "0 skipped; 0 errors, 4 warnings")
+    assert out.rstrip().endswith("exercise passed: 1 FMU(s), checks 12 passed, 0 failed, "
+                                 "0 skipped; 0 errors, 5 warnings")
     cases = {c.get("name"): c for c in ET.parse(junit).getroot().iter("testcase")}
     assert not [n for n, c in cases.items() if c.find("failure") is not None]
     assert "warning [exercise.non-finite-output]" in cases["exercise.non-finite"].find(
@@ -551,7 +583,7 @@ def test_as_the_reference_fmus_passes_with_warnings(lag_dir, tmp_path):
     proc = cli("--exercise", "--strict", "--sequences", 3, "--json", "--junit", junit, fmu)
     assert proc.returncode == 1
     [ex] = json.loads(proc.stdout)["exercise"]
-    assert ex["passed"] is False and ex["counts"]["warning"] == 4
+    assert ex["passed"] is False and ex["counts"]["warning"] == 5
     severities = {c["check"]: {f["severity"] for f in c["findings"]} for c in ex["checks"]}
     assert severities["exercise.non-finite"] == severities["exercise.corrupt-state"] == {"warning"}
     failed = {c.get("name"): c.find("failure") for c in ET.parse(junit).getroot().iter("testcase")

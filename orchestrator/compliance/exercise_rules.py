@@ -93,6 +93,18 @@ RULES = {r.id: r for r in (
     Rule("exercise.dependency-unchecked", WARNING, "interoperability, beyond FMI 2.0 §2.2.8",
          "every known left out of a dependency list can be set to another value (0.1 % off "
          "its start value, either way), so that the list can be checked"),
+    Rule("exercise.state-bytes-decoded", WARNING, _STATE,
+         "fmi2DeSerializeFMUstate of bytes in the FMU's own frame (its payload's length and "
+         "its checksum rebuilt) around a payload it cannot use (b\"garbage!\", zeros, half "
+         "the payload) returns fmi2Error at once, not a state that fmi2SetFMUstate or the next "
+         "fmi2DoStep refuses"),
+    Rule("exercise.set-state-truthful", ERROR, "FMI 2.0 §2.1.3, §2.1.8",
+         "fmi2SetFMUstate of a state that fmi2DeSerializeFMUstate accepted returns fmi2OK only "
+         "when it restored it: not while it logs a message of status fmi2Error or worse"),
+    Rule("exercise.setup-finite", WARNING, "robustness, beyond FMI 2.0 §2.1.6",
+         "fmi2SetupExperiment with a NaN tolerance (toleranceDefined), a NaN startTime or a "
+         "NaN stopTime (stopTimeDefined) returns fmi2Error: fmi2OK would let the run go on "
+         "with no tolerance or no time"),
     Rule("exercise.state-bytes-content", WARNING, _STATE,
          "fmi2DeSerializeFMUstate of random bytes of a serialized state's length returns "
          "fmi2Error (FMI 2.0 gives no means to recognise them; a magic number or a checksum "
@@ -141,8 +153,16 @@ CHECKS = {c.id: c for c in (
     Check("exercise.corrupt-state",
           "with canSerializeFMUstate: fmi2DeSerializeFMUstate of a valid state's bytes "
           "truncated to half and by one byte, of b\"\\0\", of seeded random bytes of the valid "
-          "length (at least 16) and of 7 seeded random bytes, then fmi2FreeInstance",
-          ("exercise.state-bytes-length", "exercise.state-bytes-content")),
+          "length (at least 16) and of 7 seeded random bytes, then fmi2FreeInstance; and, where "
+          "the valid bytes end in a checksum (FNV-1a, CRC-32, Adler-32) with the payload's "
+          "length before the payload, that frame rebuilt around b\"garbage!\", zeros and half "
+          "the payload, each accepted one set with fmi2SetFMUstate and stepped",
+          ("exercise.state-bytes-length", "exercise.state-bytes-content",
+           "exercise.state-bytes-decoded", "exercise.set-state-truthful")),
+    Check("exercise.setup-arguments",
+          "fmi2SetupExperiment with a NaN tolerance (toleranceDefined), a NaN startTime and a "
+          "NaN stopTime (stopTimeDefined), each in a fresh instance, then fmi2FreeInstance",
+          ("exercise.setup-finite",)),
     Check("exercise.dependencies",
           "for each dependency list of ModelStructure (InitialUnknowns, Outputs), each known it "
           "leaves out set alone to its start value ±0.1 % in a fresh instance: the initial "

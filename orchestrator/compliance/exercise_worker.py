@@ -21,7 +21,9 @@ import os
 import random
 import struct
 import sys
+import zlib
 from ctypes import byref, c_size_t, create_string_buffer
+from typing import NamedTuple
 
 from ..fmi_status import DISCARD, ERROR, FATAL, OK, PENDING, STATUS_NAMES, WARNING
 from ..fmi_status import status_name as sname
@@ -262,6 +264,7 @@ class Session:
             name = inst.decode(errors="replace") if inst else "?"
             text = message.decode(errors="replace") if message else ""
             self.pending.append(f"    # log {name} {sname(status)}: {text[:300]}")
+            self.logged.append(status)
         except Exception:  # never let a logger exception into the FMU
             pass
 
@@ -280,6 +283,7 @@ class Session:
         line = f"{fname}({text})"
         self._emit(line)
         self.pending = []
+        self.logged = []  # the statuses of the messages the FMU logs during the call
         result = self.f[fname](*args)
         if fname in ("fmi2Instantiate", "fmi2FreeInstance"):
             tail = " " + show(result)
@@ -640,6 +644,87 @@ def check_corrupt_state(s: Session):
             rule = ("exercise.state-bytes-content" if len(payload) == len(data)
                     else "exercise.state-bytes-length")
             s.attempt(f"fmi2DeSerializeFMUstate with {label}", _corrupt, s, payload, label, rule)
+    frame = infer_frame(data)
+    if frame is None:
+        return
+    inner = data[frame.head + frame.width:len(data) - frame.checksum_size]
+    for foreign, what in ((b"garbage!", 'b"garbage!"'), (bytes(len(inner)), f"{len(inner)} zero bytes"),
+                          (inner[:len(inner) // 2], f"the first {len(inner) // 2} of its {len(inner)} bytes")):
+        label = f"the FMU's frame ({frame.checksum} rebuilt) around {what}"
+        s.attempt(f"fmi2DeSerializeFMUstate with {label}", _reframed, s, frame.rebuilt(data, foreign),
+                  label)
+
+
+class Frame(NamedTuple):
+    """How a serialized state is framed, as read from a valid one: ``head`` bytes, then the
+    payload's length (``width`` bytes, little-endian), the payload, and a checksum of all
+    before it (``checksum_size`` bytes, little-endian, made by ``function``)."""
+
+    head: int
+    width: int
+    checksum: str
+    checksum_size: int
+    function: object
+
+    def rebuilt(self, data: bytes, payload: bytes) -> bytes:
+        """``data``'s frame around ``payload``, its length and checksum made right."""
+        body = data[:self.head] + len(payload).to_bytes(self.width, "little") + payload
+        return body + self.function(body).to_bytes(self.checksum_size, "little")
+
+
+def _fnv1a(bits: int):
+    prime, offset = {32: (16777619, 2166136261), 64: (1099511628211, 14695981039346656037)}[bits]
+
+    def fnv(data: bytes) -> int:
+        h = offset
+        for byte in data:
+            h = ((h ^ byte) * prime) % 2**bits
+        return h
+    return fnv
+
+
+#: The checksums a frame is recognised by: name, size in bytes, function.
+CHECKSUMS = (("FNV-1a 64", 8, _fnv1a(64)), ("FNV-1a 32", 4, _fnv1a(32)),
+             ("CRC-32", 4, zlib.crc32), ("Adler-32", 4, zlib.adler32))
+
+
+def infer_frame(data: bytes) -> Frame | None:
+    """The frame of a valid serialized state, if it ends in a checksum of :data:`CHECKSUMS`
+    over the bytes before it and carries its payload's length (4 or 8 bytes, within the first
+    64) just before the payload; else None (no frame to rebuild)."""
+    for name, size, function in CHECKSUMS:
+        if len(data) <= size or int.from_bytes(data[-size:], "little") != function(data[:-size]):
+            continue
+        for head in range(0, min(64, len(data) - size)):
+            for width in (8, 4):
+                end = head + width
+                if end <= len(data) - size and \
+                        int.from_bytes(data[head:end], "little") == len(data) - size - end:
+                    return Frame(head, width, name, size, function)
+    return None
+
+
+def _reframed(s: Session, payload, label):
+    """Foreign bytes in the FMU's own frame: refused by fmi2DeSerializeFMUstate, or a state
+    that fmi2SetFMUstate truly restores (fmi2OK with no error logged, and the instance steps)."""
+    c = s.instance()
+    c.init()
+    status, state = c.deserialize(payload, label, expect=None)
+    if status == ERROR:
+        c.free()
+        return
+    restored = c.set_state(state, expect=None)
+    lied = restored in LEGAL and any(level >= ERROR for level in s.logged)
+    stepped = c.step(expect=None) if restored in LEGAL and not lied else None
+    c.free()
+    if lied:
+        s.finding("exercise.set-state-truthful",
+                  f"fmi2DeSerializeFMUstate with {label}: fmi2SetFMUstate of it returned "
+                  f"{sname(restored)} while it logged an error")
+    if restored not in LEGAL or lied or stepped == ERROR:
+        raise Defect("exercise.state-bytes-decoded",
+                     f"fmi2DeSerializeFMUstate returned {sname(status)} for bytes that "
+                     "fmi2SetFMUstate or fmi2DoStep then refuses; expected fmi2Error at once")
 
 
 def _corrupt(s: Session, payload, label, rule):
@@ -649,6 +734,29 @@ def _corrupt(s: Session, payload, label, rule):
     c.free()
     if status != ERROR:
         raise Defect(rule, f"returned {sname(status)}, expected fmi2Error")
+
+
+NAN = float("nan")
+#: fmi2SetupExperiment arguments that are no time or tolerance: (what, toleranceDefined,
+#: tolerance, startTime, stopTimeDefined, stopTime).
+BAD_SETUPS = (("a NaN tolerance (toleranceDefined)", 1, NAN, None, 0, 0.0),
+              ("a NaN startTime", 0, 0.0, NAN, 0, 0.0),
+              ("a NaN stopTime (stopTimeDefined)", 0, 0.0, None, 1, NAN))
+
+
+def check_setup_arguments(s: Session):
+    for what, has_tolerance, tolerance, start, has_stop, stop in BAD_SETUPS:
+        s.attempt(f"fmi2SetupExperiment with {what}", _bad_setup, s, what, has_tolerance,
+                  tolerance, s.t0 if start is None else start, has_stop, stop)
+
+
+def _bad_setup(s: Session, what, has_tolerance, tolerance, start, has_stop, stop):
+    c = s.instance()
+    status = c("fmi2SetupExperiment", f"{has_tolerance}, {tolerance!r}, {start!r}, {has_stop}, "
+               f"{stop!r}", has_tolerance, tolerance, start, has_stop, stop, expect=None)
+    c.free()
+    if status != ERROR:
+        raise Defect("exercise.setup-finite", f"returned {sname(status)}, expected fmi2Error")
 
 
 def check_random(s: Session):
@@ -740,6 +848,7 @@ CHECKS = {
     "non-finite": check_non_finite,
     "value-references": check_value_references,
     "call-order": check_call_order,
+    "setup-arguments": check_setup_arguments,
     "corrupt-state": check_corrupt_state,
     "random": check_random,
     "dependencies": check_dependencies,
