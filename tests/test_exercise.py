@@ -648,13 +648,13 @@ def test_crash_is_a_finding_and_the_checker_goes_on(lag_dir, good_lag, tmp_path)
     proc = cli("--exercise", "--sequences", 2, "--junit", junit, crash, good_lag)
     assert proc.returncode == 1
     out = proc.stdout
-    assert f"{crash}: exercise: 2 passed, 9 failed, 0 skipped" in out
-    assert f"{good_lag}: exercise: 11 passed, 0 failed, 0 skipped" in out
+    assert f"{crash}: exercise: 3 passed, 9 failed, 0 skipped" in out  # setup-arguments: no step
+    assert f"{good_lag}: exercise: 12 passed, 0 failed, 0 skipped" in out
     assert ("error [exercise.crash]: life cycle 1 of 2: crashed with signal 11 (SIGSEGV) in "
             "fmi2DoStep(c1, 0.0, 0.1, fmi2True) (FMI 2.0 §2.1.3)") in out
     assert "  PASS exercise.value-references" in out  # no step there: no crash
     assert "  PASS exercise.dependencies" in out  # nor there
-    assert out.rstrip().endswith("exercise failed: 2 FMU(s), checks 13 passed, 9 failed, "
+    assert out.rstrip().endswith("exercise failed: 2 FMU(s), checks 15 passed, 9 failed, "
                                  "0 skipped; 9 errors, 0 warnings")
     # JUnit: one suite per FMU, one testcase per static rule and per check
     from orchestrator.compliance import RULES
@@ -671,7 +671,8 @@ def test_crash_is_a_finding_and_the_checker_goes_on(lag_dir, good_lag, tmp_path)
     assert int(root.get("failures")) == 9
     bad = {c.get("name"): c.find("failure") for c in suites[0].findall("testcase")
            if c.find("failure") is not None}
-    assert set(bad) == set(CHECKS) - {"exercise.value-references", "exercise.dependencies"}
+    assert set(bad) == set(CHECKS) - {"exercise.value-references", "exercise.dependencies",
+                                      "exercise.setup-arguments"}
     life = bad["exercise.life-cycle"]
     assert life.get("type") == "error" and "signal 11" in life.get("message")
     assert "reproducer:\nfmi2Instantiate(" in life.text
@@ -744,5 +745,5 @@ def test_our_fmus_pass_every_exercise_check_strictly(fmu_dir):
     assert proc.returncode == 0, proc.stdout[-3000:]
     # 11 checks each: every one has a Real input (the reference: the estimates), none skipped
     assert proc.stdout.rstrip().endswith(f"exercise passed: {len(OURS)} FMU(s), checks "
-                                         f"{11 * len(OURS)} passed, 0 failed, 0 skipped; "
+                                         f"{len(CHECKS) * len(OURS)} passed, 0 failed, 0 skipped; "
                                          "0 errors, 0 warnings (strict: warnings fail too)")
