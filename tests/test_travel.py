@@ -156,6 +156,29 @@ def test_no_python_found_is_one_clear_message(c_master, hiding, tmp_path, fmu_di
     assert "pid: fmi2Instantiate failed" in proc.stderr
 
 
+def test_relative_and_writable_path_folders_are_skipped_and_named(c_master, hiding, tmp_path,
+                                                                  fmu_dir):
+    """PATH holds a relative folder and a world-writable one, each with a python3 in it, before
+    the system folders; every CPython hidden. Neither python3 is tried: the message that lists
+    the candidates names both folders as skipped, and why."""
+    workdir, system = pid_alone(tmp_path, fmu_dir)
+    fake = "#!/bin/sh\nexit 0\n"
+    (workdir / "bin").mkdir()
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    for folder in (workdir / "bin", shared):
+        (folder / "python3").write_text(fake)
+        (folder / "python3").chmod(0o755)
+    shared.chmod(0o777)
+    env = {"PATH": f"bin:{shared}:/usr/bin:/bin"}
+    proc = run_hidden(hiding, [str(c_master), str(system), str(workdir / "x.csv")], env, workdir)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr.count("no usable Python runtime") == 1, proc.stderr
+    assert "PATH: skipped 'bin': a relative folder" in proc.stderr, proc.stderr
+    assert f"PATH: skipped {shared}: writable by its group or by others" in proc.stderr, proc.stderr
+    assert f"{shared}/python3" not in proc.stderr and "bin/python3" not in proc.stderr, proc.stderr
+
+
 def test_a_bad_pyfmu_python_is_one_clear_message(c_master, tmp_path, fmu_dir):
     """PYFMU_PYTHON naming nothing usable is said once, with the value, and not searched past."""
     workdir, system = pid_alone(tmp_path, fmu_dir)
@@ -251,10 +274,23 @@ def test_each_fmu_ships_what_it_runs_and_nothing_else(tmp_path, fmu_dir):
     pythonfmu's build tools."""
     script = textwrap.dedent(f"""
         import json, sys
-        from fmpy import simulate_fmu
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        loaded = set()  # while an instance lives: its last free takes its package out
         for name in {tuple(build.FMUS)!r}:
-            simulate_fmu({str(fmu_dir)!r} + f"/{{name}}.fmu", stop_time=0.002, step_size=1e-3)
-        print(json.dumps(sorted(m for m in sys.modules if m.startswith("_cdpr_"))))
+            path = {str(fmu_dir)!r} + f"/{{name}}.fmu"
+            md = read_model_description(path)
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=name,
+                            instanceName=name)
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            fmu.doStep(0.0, 1e-3)
+            loaded |= {{m for m in sys.modules if m.startswith("_cdpr_")}}
+            fmu.terminate()
+            fmu.freeInstance()
+        print(json.dumps(sorted(loaded)))
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           cwd=tmp_path, timeout=120)

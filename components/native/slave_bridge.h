@@ -28,6 +28,8 @@ typedef struct {
     PyObject *strings;   /* the strings the last fmi2GetString returned, kept alive */
     PyObject *step;      /* the instance's bound _fmi_step and _fmi_sync */
     PyObject *sync;
+    PyObject *package;   /* the FMU's package (see slave_bridge.c), counted as used by this instance */
+    char package_name[256];
     PyObject **vr_objects[3]; /* per type (Real, Integer, Boolean) and slot: its value reference */
     size_t *computed[3];      /* per type: the slots the model computes, in slot order */
     size_t n_computed[3];
@@ -39,8 +41,9 @@ typedef struct {
     int visible;
 } Slave;
 
-/* Import ``module``, take its class ``cls`` and make an instance, with ``resources`` first on
- * sys.path. 1 on success; else 0, reported. */
+/* Import ``module`` from its package in ``resources`` (found there alone: nothing is put on
+ * sys.path), take its class ``cls`` and make an instance. 1 on success; else 0, reported.
+ * slave_destroy of the last instance of the package takes it out of sys.modules. */
 int slave_create(Slave *s, const char *module, const char *cls);
 /* A new instance of the same class, as fmi2Reset needs (pythonfmu does the same). */
 int slave_renew(Slave *s);
@@ -68,12 +71,14 @@ int slave_sync(Slave *s, Values *v);
  * Returns 1 if the step was taken, 0 if refused or it raised (*raised tells which). */
 int slave_step(Slave *s, Values *v, double t, double h, int *raised);
 
-/* FMU states are the slave's own Python objects, held by reference. */
+/* FMU states are the slave's own Python objects, held by reference. slave_set_state is 0 when
+ * the slave refused the state (and left itself as it was). */
 int slave_get_state(Slave *s, PyObject **state);
 int slave_set_state(Slave *s, PyObject *state);
 void slave_free_state(PyObject *state);
 /* The serialized bytes: *size only when bytes is NULL, else exactly size bytes into it. */
 int slave_serialize(Slave *s, PyObject *state, char *bytes, size_t *size);
+/* The slave decodes the bytes at once: 0 (reported) if they are not one of its states. */
 int slave_deserialize(Slave *s, const char *bytes, size_t size, PyObject **state);
 
 #endif
