@@ -146,7 +146,7 @@ def test_the_statics_command_prints_json_and_fails_where_no_tension_holds(capsys
     assert main(["statics", "paper4", "--pose", "5,5,0.25"]) == 1
     out = capsys.readouterr().out
     assert "feasible: no" in out and "tension margin: -" in out
-    assert main(["statics", "paper4", "--pose", "1,x,0"]) == 1
+    assert main(["statics", "paper4", "--pose", "1,x,0"]) == 2
     assert "--pose 1,x,0: expected X,Y,Z" in capsys.readouterr().err
 
 

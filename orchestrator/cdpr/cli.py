@@ -120,9 +120,8 @@ def _pose(robot, text: str) -> tuple:
     except ValueError:
         pose = ()
     if len(pose) != 3 or not all(map(math.isfinite, pose)):
-        raise CosimError(f"--pose {text}: expected X,Y,Z (three finite numbers, m) or the name "
-                         f"of a pose of {robot.file} ({', '.join(robot.poses) or 'it has none'})",
-                         ) from None
+        raise _UsageError(f"--pose {text}: expected X,Y,Z (three finite numbers, m) or the name "
+                          f"of a pose of {robot.file} ({', '.join(robot.poses) or 'it has none'})")
     return pose
 
 
@@ -195,16 +194,6 @@ def _check(args) -> int:
     return run(args)
 
 
-def _at_least_one(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is not allowed; it must be >= 1")
-    return value
-
-
 #: The options of ``check`` that only its dynamic checks (--exercise) read.
 EXERCISE_OPTIONS = {"timeout": "--timeout", "seed": "--seed", "sequences": "--sequences",
                     "steps": "--steps", "checks": "--checks"}
@@ -233,7 +222,24 @@ def _version() -> str:
         return "(not installed: run from a source tree)"
 
 
+def _robot_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("robot", help="robot description file (TOML), or a shipped robot's name")
+    p.add_argument("--payload", type=_payload, default=0.0,
+                   help="extra mass on the platform [kg] (default 0)")
+
+
+def _payload(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"{text} kg is not allowed; it must be finite and >= 0")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .study.cli import add_study_arguments, add_tune_arguments, at_least_one
     parser = argparse.ArgumentParser(prog="cdpr-cosim", description=(
         "Elasto-dynamic model-based control of a cable-driven parallel robot "
         "as FMI 2.0 co-simulation FMUs."))
@@ -264,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "write summary.json, table.md and the figures.")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--fmus", default="fmus", help="folder of the FMUs (default: fmus)")
-    p.add_argument("--jobs", type=_at_least_one, default=None, metavar="N",
+    p.add_argument("--jobs", type=at_least_one, default=None, metavar="N",
                    help="scenarios run in parallel (default: the number of CPUs, at most one per "
                         "scenario)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
@@ -299,7 +305,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=_calibrate)
 
-    from .study.cli import add_study_arguments, add_tune_arguments
     p = sub.add_parser("study", help="run a study (model mismatch, sweeps) on Dask",
                        description="Run every sample of every scenario of a study file as one "
                                    "co-simulation on a Dask cluster; write DIR/samples.csv (resumed "
@@ -325,9 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the elasto-static displacement when the payload is added "
                                    "to cables set for the platform alone. Exit 1 when no "
                                    "feasible tensions exist.")
-    p.add_argument("robot", help="robot description file (TOML), or a shipped robot's name")
+    _robot_arguments(p)
     p.add_argument("--pose", required=True, help="X,Y,Z [m], or a pose named in the file")
-    p.add_argument("--payload", type=float, default=0.0, help="extra mass [kg] (default 0)")
     p.add_argument("--method", choices=list(DISTRIBUTION_METHODS), default="qp",
                    help="tension distribution (default qp: bounded minimum norm)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
@@ -339,10 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the tension margin at each (the definition: margin >= 0), "
                                    "and a closed form's subset with --method icf or cf; write "
                                    "DIR/workspace.json, DIR/points.csv and DIR/workspace.png.")
-    p.add_argument("robot", help="robot description file (TOML), or a shipped robot's name")
+    _robot_arguments(p)
     p.add_argument("--grid", required=True, metavar="X0:X1:NX,Y0:Y1:NY,Z0:Z1:NZ",
                    help="the grid [m]")
-    p.add_argument("--payload", type=float, default=0.0, help="extra mass [kg] (default 0)")
     p.add_argument("--method", choices=list(WORKSPACE_METHODS), default="lp",
                    help="lp (the margin, the definition; default), or a closed form whose "
                         "feasible subset is reported beside it")

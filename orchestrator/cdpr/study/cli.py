@@ -6,7 +6,8 @@ import signal
 from pathlib import Path
 
 
-def _positive(text: str) -> int:
+def at_least_one(text: str) -> int:
+    """A command-line whole number >= 1 (argparse ``type``)."""
     try:
         value = int(text)
     except ValueError:
@@ -35,7 +36,7 @@ def _cluster_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", type=_address, default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler, e.g. tcp://HOST:8786 (default: a "
                         "LocalCluster on this machine)")
-    p.add_argument("--workers", type=_positive, default=None, metavar="N",
+    p.add_argument("--workers", type=at_least_one, default=None, metavar="N",
                    help="LocalCluster worker processes, one thread each (default: CPU count)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--overwrite", action="store_true",
@@ -46,7 +47,7 @@ def _cluster_arguments(p: argparse.ArgumentParser) -> None:
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("study", help="study TOML file")
     _cluster_arguments(p)
-    p.add_argument("--samples", type=_positive, default=None, metavar="N",
+    p.add_argument("--samples", type=at_least_one, default=None, metavar="N",
                    help="random draws per grid point instead of the file's [study] samples")
     p.add_argument("--keep-results", action="store_true",
                    help="also write each sample's time series to DIR/results/<scenario>/"
@@ -57,7 +58,7 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
 def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     _cluster_arguments(p)
-    p.add_argument("--budget", type=_positive, default=48, metavar="N",
+    p.add_argument("--budget", type=at_least_one, default=48, metavar="N",
                    help="co-simulations to spend (default: 48)")
     p.add_argument("--per-winch", action="store_true", help="one set of gains per winch (9 unknowns)")
     p.add_argument("--cost", choices=("rms", "ise"), default="rms",
