@@ -126,3 +126,17 @@ def test_the_core_imports_nothing_of_the_application():
                 continue
             assert not module.startswith(("orchestrator.cdpr", "components", "..cdpr",
                                           "..compliance", "orchestrator.compliance")), (path, module)
+
+
+def test_an_observer_that_cannot_start_fails_the_run_and_the_others_finish(oscillator_fmus, tmp_path):
+    """A CSV recorder whose file cannot be created (its folder is a file) is a failed run with
+    the reason, not an exception out of run(); the other observers still finish."""
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x")
+    recorder = CsvRecorder(blocker / "out.csv", [("mass", "x")])
+    traj = Trajectory()
+    outcome = Execution(oscillator(oscillator_fmus), GaussSeidel(), 0.0, 0.1, 0.01,
+                        {"mass": {"m": MASS, "x0": X0, "v0": 0.0}, "spring": {"k": K, "c": 0.0}},
+                        [traj, recorder]).run()
+    assert outcome.status == "failed"
+    assert "could not start" in outcome.error["message"] and "out.csv" in outcome.error["message"]

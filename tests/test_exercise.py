@@ -743,7 +743,7 @@ def test_our_fmus_pass_every_exercise_check_strictly(fmu_dir):
     # not a warning either: they refuse non-finite inputs and foreign state bytes
     proc = cli("--strict", "--exercise", "--sequences", 3, *[fmu_dir / f"{n}.fmu" for n in OURS])
     assert proc.returncode == 0, proc.stdout[-3000:]
-    # 11 checks each: every one has a Real input (the reference: the estimates), none skipped
+    # every check on each: every one has a Real input (the reference: the estimates), none skipped
     assert proc.stdout.rstrip().endswith(f"exercise passed: {len(OURS)} FMU(s), checks "
                                          f"{len(CHECKS) * len(OURS)} passed, 0 failed, 0 skipped; "
                                          "0 errors, 0 warnings (strict: warnings fail too)")

@@ -178,14 +178,16 @@ def test_check_options_of_the_dynamic_checks_need_exercise(fmu_dir, capsys, monk
     fmu = str(fmu_dir / "CdprPid.fmu")
     assert _usage_error(capsys, ["check", fmu, "--timeout", "5"]) == (
         "cdpr-cosim check: error: --timeout: it applies only to the dynamic checks; add --exercise")
-    import orchestrator.compliance.command as command
+    assert _usage_error(capsys, ["check", fmu, "--quiet"]) == (
+        "cdpr-cosim check: error: --quiet: it applies only to the dynamic checks; add --exercise")
+    import orchestrator.compliance.exercise as exercise
     seen = []
-    monkeypatch.setattr(command, "run", lambda args: seen.append(args) or 0)
+    monkeypatch.setattr(exercise, "exercise_fmus", lambda paths, **kw: seen.append(kw) or {})
     assert main(["check", fmu, "--exercise", "--steps", "7"]) == 0
-    assert main(["check", fmu]) == 0
+    assert main(["check", fmu, "--exercise", "--quiet"]) == 0
     # given and left out: the value given, else the option's own default
-    assert [(a.timeout, a.seed, a.sequences, a.steps, a.checks) for a in seen] == [
-        (30.0, 0, 20, 7, None), (30.0, 0, 20, 5, None)]
+    assert [(k["timeout"], k["seed"], k["sequences"], k["steps"], k["checks"], k["progress"])
+            for k in seen] == [(30.0, 0, 20, 7, None, True), (30.0, 0, 20, 5, None, False)]
 
 
 def test_calibrate_names_its_pose_file_and_takes_noise_free_measurements(tmp_path, fmu_dir, capsys):

@@ -184,19 +184,7 @@ def _tune(args) -> int:
 
 def _check(args) -> int:
     from ..compliance.command import run
-    given = [option for dest, option in EXERCISE_OPTIONS.items() if getattr(args, dest) is not None]
-    if given and not args.exercise:  # they would be ignored: say so rather than check less
-        args.usage_error(f"{', '.join(given)}: {'it applies' if len(given) == 1 else 'they apply'} "
-                         "only to the dynamic checks; add --exercise")
-    for dest, default in args.exercise_defaults.items():
-        if getattr(args, dest) is None:
-            setattr(args, dest, default)
     return run(args)
-
-
-#: The options of ``check`` that only its dynamic checks (--exercise) read.
-EXERCISE_OPTIONS = {"timeout": "--timeout", "seed": "--seed", "sequences": "--sequences",
-                    "steps": "--steps", "checks": "--checks"}
 
 
 def _scenario_arguments(p: argparse.ArgumentParser) -> None:
@@ -359,9 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="check FMUs against the FMI 2.0 standard",
                        description=DESCRIPTION)
     add_arguments(p)
-    # None tells an option given from one left out; _check puts the defaults back.
-    p.set_defaults(func=_check, exercise_defaults={d: p.get_default(d) for d in EXERCISE_OPTIONS},
-                   **dict.fromkeys(EXERCISE_OPTIONS))
+    p.set_defaults(func=_check)
     for command in sub.choices.values():  # where the error hint tells users to add it
         command.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
                              help="show a traceback on errors (as before the command)")

@@ -3,6 +3,7 @@ write results.csv and summary.json when asked."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 from dataclasses import dataclass
@@ -240,10 +241,18 @@ def execute(execution: Execution) -> Run:
     return Run(outcome, Results(execution.observers[0].series()), execution.system.fmus)
 
 
+def file_digest(path) -> str:
+    """SHA-256 of a file's bytes, hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def fmu_records(fmus: dict) -> dict:
     """Instance -> the FMU it ran: ``{"path": absolute path, "sha256": hex digest}``, so that a
     summary tells exactly which build produced it (as a study's study.json does)."""
-    from .study.samples import file_digest
     return {inst: {"path": str(Path(path).resolve()), "sha256": file_digest(path)}
             for inst, path in fmus.items()}
 

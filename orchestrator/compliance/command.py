@@ -68,6 +68,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated checks to run (default: all)")
     g.add_argument("--quiet", action="store_true",
                    help="no progress display (on standard error) while the checks run")
+    # Every option of the group but --exercise applies to the dynamic checks only: its default
+    # is None, to tell an option given from one left out (run() puts the defaults back).
+    only_exercise = {a.dest: a.default for a in g._group_actions if a.dest != "exercise"}
+    p.set_defaults(exercise_only=only_exercise, **dict.fromkeys(only_exercise))
+
+
+def _exercise_options(args) -> None:
+    """Refuse the options of the dynamic checks without --exercise (they would be ignored: say
+    so rather than check less); put back the defaults of those left out."""
+    given = [f"--{dest.replace('_', '-')}" for dest in args.exercise_only
+             if getattr(args, dest) is not None]
+    if given and not args.exercise:
+        args.usage_error(f"{', '.join(given)}: {'it applies' if len(given) == 1 else 'they apply'} "
+                         "only to the dynamic checks; add --exercise")
+    for dest, default in args.exercise_only.items():
+        if getattr(args, dest) is None:
+            setattr(args, dest, default)
 
 
 def run(args) -> int:
@@ -78,6 +95,7 @@ def run(args) -> int:
         return 0
     if not args.fmu:
         args.usage_error("the following arguments are required: fmu (or --list-rules)")
+    _exercise_options(args)
     results = check_fmus(args.fmu)
     exercised = None
     if args.exercise:

@@ -1,6 +1,7 @@
 """One dynamic check of ``cdpr-cosim check --exercise``, run in a process of its own.
 
-``python -m orchestrator.compliance.exercise_worker CONFIG.json`` loads the FMU's binary
+``python -I -m orchestrator.compliance.exercise_worker CONFIG.json`` (isolated: the installed
+project only, whatever the current folder holds) loads the FMU's binary
 through fmpy's ctypes bindings, runs one check of :mod:`.exercise` and writes its outcome as
 JSON to the config's ``result`` file. Every FMI call is written to the ``trace`` file (and
 flushed) *before* it is made, its status after it returns, so that when the FMU kills the

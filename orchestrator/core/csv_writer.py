@@ -4,7 +4,7 @@ Each double is written as the shortest text that reads back to the same double (
 ``repr``: ``0.003``, not ``0.0030000000000000001``), so a file is exact and readable. Formatting
 costs about 1 µs a number, 20 µs a step for the CDPR recorder: as much as a fifth of a
 co-simulation step. :class:`CsvWriterProcess` takes rows as raw doubles, sends them in chunks
-through a pipe to a child process (``python -m orchestrator.core.csv_writer``) that formats and
+through a pipe to a child process (``python -I -m orchestrator.core.csv_writer``, isolated) that formats and
 writes them, so that on a machine with a second core the formatting runs beside the
 co-simulation instead of inside it. The file is the same, byte for byte, as formatting the rows
 in place. Rows sent are written even when the run fails or the parent dies: the child writes

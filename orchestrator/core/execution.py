@@ -235,7 +235,12 @@ class Execution:
                                      self.watched)
                 self.algorithm.initialize()
                 for obs in self.observers:
-                    obs.start(self.n_steps, self.algorithm)
+                    try:
+                        obs.start(self.n_steps, self.algorithm)
+                    except CosimError:
+                        raise
+                    except Exception as exc:  # a recorder that cannot open its file
+                        raise ObserverError(f"{obs.describe()} could not start: {exc}") from exc
                 self._observe(0, self.start_time)
                 step, observers, algorithm = self.algorithm.step, self.observers, self.algorithm
                 exact, t0, h = self.time_grid == "exact", self.start_time, self.step_size

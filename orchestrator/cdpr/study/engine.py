@@ -167,9 +167,9 @@ def run_sample(task: Task, blobs: dict, fmu_messages: bool = False) -> SampleRow
     """Run one sample (a complete co-simulation, in memory) and return its row; never raises.
 
     ``blobs``: sha256 -> FMU bytes. With ``task.results_csv`` the series is written there too.
-    ``fmu_messages``: print the FMUs' messages (warnings and worse, or all with ``--verbose``),
-    each tagged with the scenario and sample; otherwise they are kept quiet, as ``run`` keeps
-    them (a failed sample's reason is in its row all the same).
+    ``fmu_messages`` (the command line's ``-v``): print every message of the FMUs, each tagged
+    with the scenario and sample; otherwise they are kept quiet, as ``run`` keeps them (a failed
+    sample's reason is in its row all the same).
     """
     with _TaggedFmuMessages(task, fmu_messages).installed():
         return _run_sample(task, blobs)

@@ -2,14 +2,14 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..runner import find_fmus, read_variables, system_problems
+from ..runner import file_digest, find_fmus, read_variables, system_problems
 from ..scenario import GAIN_VARIABLES, check_reference_model, scenario_parameters, scenario_record
 from ..schema import Problems, Scenario, Study, StudyError, build_scenario, read_study, read_toml
 from .rows import TAIL_COLUMNS
-from .samples import canonical_digest, file_digest, sample_values
+from .samples import canonical_digest, sample_values
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ class Plan:
     parts: dict
     files: dict
     scenarios: dict
-    units: dict = None
+    units: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -191,8 +191,9 @@ def _nominals(study: Study, base: _Base, problems: Problems) -> dict | None:
 
 
 def _unit(v, base: _Base) -> str:
-    """The unit the FMU declares for the varied parameter ``v`` (for a [controller] gain, the
-    PID's first gain of that name); "" where it declares none."""
+    """The unit the FMU of ``base`` declares for the varied parameter ``v`` (for a
+    [controller] gain, the PID's first gain of that name); "" where it declares none (the plan
+    takes the first scenario's FMU that declares one)."""
     inst, name = (("pid", f"{GAIN_VARIABLES[v.name]}[1]") if v.target == "controller"
                   and v.name in GAIN_VARIABLES else (v.target, v.name))
     var = base.variables.get(inst, {}).get(name)
@@ -310,6 +311,6 @@ def plan_problems(study: Study, fmu_dir, problems: Problems, measures=(),
                 columns=["sample", "scenario", *(v.column for v in study.vary), *TAIL_COLUMNS],
                 fingerprint=canonical_digest(parts), parts=parts, files=files,
                 scenarios={name: b.path for name, b in bases.items()},
-                units={v.column: _unit(v, next(iter(bases.values()))) for v in study.vary}
-                if bases else {})
+                units={v.column: next((u for b in bases.values() if (u := _unit(v, b))), "")
+                       for v in study.vary})
 

@@ -53,15 +53,6 @@ def sample_values(study: Study, k: int, nominal: dict) -> dict:
     return out
 
 
-def file_digest(path) -> str:
-    """SHA-256 of a file's bytes, hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def canonical_digest(obj) -> str:
     """SHA-256 of an object's canonical JSON."""
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
