@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.cdpr.cli import build_parser
+from orchestrator.cdpr.cli import _glue_negative_values, build_parser
 
 REPO = Path(__file__).resolve().parents[1]
 PAGES = sorted([REPO / "README.md", REPO / "fmus" / "README.md", *(REPO / "docs").glob("*.md")])
@@ -155,7 +155,7 @@ def problems_of(command: str) -> list[str]:
     """What is wrong with a command shown: an unknown subcommand or option, or, for a command
     with arguments and no placeholders, whatever the parser refuses. ``cdpr-cosim`` alone or
     with a subcommand alone names the command in prose."""
-    tokens = shlex.split(command)[1:]
+    tokens = _glue_negative_values(shlex.split(command)[1:])  # as main() reads them
     if not tokens:
         return []
     words = [t for t in tokens if not t.startswith("-") and t.strip("[]")]

@@ -1,5 +1,5 @@
 """The compliance checker on the FMI 2.0 Reference FMUs that the FMI project maintains
-(../shared/reference-fmus/, beside the clone; the tests skip where it is absent): what the
+(the folder shared/reference-fmus beside the clone; the tests skip where it is absent): what the
 README and docs/compliance.md say of them."""
 from __future__ import annotations
 
