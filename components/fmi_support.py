@@ -83,6 +83,11 @@ class FmuInputError(ValueError):
     """A value given to the FMU is not acceptable; the message names it."""
 
 
+def _is_number(value) -> bool:
+    """Whether a decoded JSON value is a number (an int or a float, not a boolean)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def guarded(fallback=None, label=None, sticky=True):
     """Decorate a slave method so that an exception becomes an error log, never a raise.
 
@@ -624,21 +629,70 @@ class GuardedSlave(Fmi2Slave):
 
     # --- life cycle and state ----------------------------------------------------------------
     #: What every state of :meth:`_get_fmu_state` holds besides the slave's own entries.
-    _STATE_KEYS = ("__vars__", "time", "failure", "ready")
+    _STATE_KEYS = ("__vars__", "time", "failure", "ready", "initializing")
 
     @staticmethod
-    def _fmu_state_from_bytes(state: bytes):
-        """The state in serialized bytes, decoded at once; None when they are not one (the C
-        front end then refuses fmi2DeSerializeFMUstate with fmi2Error)."""
+    def _fmu_state_from_bytes(state: bytes, slave: GuardedSlave | None = None):
+        """The state in serialized bytes, decoded and checked at once; None when they are not a
+        state of this FMU (the C front end then refuses fmi2DeSerializeFMUstate with fmi2Error).
+
+        The one judge of "a state of this FMU": with ``slave`` (the C front end passes the
+        instance) also against its variable table and its internal keys, every problem logged
+        in one message. What the slave's own entries hold (their lengths follow the parameters
+        the state restores) is for its ``_restore`` to judge. pythonfmu's own binary passes no
+        slave: then only the entries every state holds are checked.
+        """
         try:
             decoded = json.loads(state.decode("utf-8"))
         except Exception:  # noqa: BLE001 - nothing may reach the C side
             return None
-        if not (isinstance(decoded, dict) and all(k in decoded for k in GuardedSlave._STATE_KEYS)
-                and isinstance(decoded["__vars__"], dict)
-                and all(isinstance(v, list) for v in decoded["__vars__"].values())):
+        if not isinstance(decoded, dict):
             return None
-        return decoded
+        problems = GuardedSlave._state_problems(decoded, slave)
+        if problems and slave is not None:
+            slave.log(f"{slave.instance_name}: fmi2DeSerializeFMUstate refused: the bytes decode, "
+                      f"but not to a state of this FMU: {'; '.join(problems)}", Fmi2Status.error)
+        return None if problems else decoded
+
+    @staticmethod
+    def _state_problems(state: dict, slave: GuardedSlave | None) -> list[str]:
+        """Why the decoded ``state`` is not one of ``slave``'s (of any slave, without one)."""
+        problems = [f"entry {k!r} is missing" for k in GuardedSlave._STATE_KEYS if k not in state]
+        time = state.get("time", 0.0)
+        if not (_is_number(time) and math.isfinite(time)):
+            problems.append(f"time = {time!r} is not a finite number")
+        if not (state.get("failure") is None or isinstance(state["failure"], str)):
+            problems.append(f"failure = {state['failure']!r} is neither null nor a text")
+        problems += [f"{k} = {state[k]!r} is not a boolean" for k in ("ready", "initializing")
+                     if k in state and not isinstance(state[k], bool)]
+        saved = state.get("__vars__", {})
+        if not isinstance(saved, dict):
+            return problems + [f"__vars__ = {saved!r:.60} is not an object of variables"]
+        if slave is None:
+            return problems
+        arrays = slave.table.arrays
+        problems += [f"variable {name!r} is missing" for name in arrays if name not in saved]
+        for name, values in saved.items():
+            if name not in arrays:
+                problems.append(f"unknown variable {name!r}")
+            elif not isinstance(values, list) or len(values) != len(arrays[name]):
+                problems.append(f"variable {name!r} has "
+                                + (f"{len(values)} values" if isinstance(values, list)
+                                   else f"the value {values!r:.60}")
+                                + f", not {len(arrays[name])}")
+            else:
+                kind = type(arrays[name][0])
+                fits = {bool: lambda v: isinstance(v, bool),
+                        int: lambda v: isinstance(v, int) and not isinstance(v, bool)}.get(
+                            kind, _is_number)
+                problems += [f"variable {name!r}[{k}] = {v!r:.60} is not a "
+                             + {bool: "boolean", int: "whole number"}.get(kind, "number")
+                             for k, v in enumerate(values) if not fits(v)]
+        own = set(slave._internal())
+        problems += [f"internal entry {k!r} is missing" for k in sorted(own) if k not in state]
+        problems += [f"unknown entry {k!r}" for k in state
+                     if k not in own and k not in GuardedSlave._STATE_KEYS]
+        return problems
 
     @guarded()
     def _get_fmu_state(self):
@@ -648,22 +702,18 @@ class GuardedSlave(Fmi2Slave):
 
     @guarded(False, sticky=False)
     def _set_fmu_state(self, state) -> bool:
-        """Restore ``state``; False (logged, the instance left as it was) if it is not one of
-        this FMU's states or cannot be restored."""
-        table = self.table
-        if not (isinstance(state, dict) and all(k in state for k in self._STATE_KEYS)
-                and isinstance(state["__vars__"], dict)
-                and all(k in table.arrays and len(v) == len(table.arrays[k])
-                        for k, v in state["__vars__"].items())):
-            self.log(f"{self.instance_name}: fmi2SetFMUstate refused: not a state of this FMU",
-                     Fmi2Status.error)
-            return False
+        """Restore ``state``, one of :meth:`_get_fmu_state` or of :meth:`_fmu_state_from_bytes`
+        (which judged it a state of this FMU); False (logged, the instance left as it was) if
+        the slave cannot restore it."""
         backup = self._get_fmu_state()
         try:
             self._apply_fmu_state(state)
-        except Exception:
+        except Exception as exc:  # noqa: BLE001 - the C side answers fmi2Error
             self._apply_fmu_state(backup)  # as it was
-            raise
+            self.log(f"{self.instance_name}: fmi2SetFMUstate refused: the slave cannot restore "
+                     f"the state ({type(exc).__name__}: {exc}); the instance is as it was",
+                     Fmi2Status.error)
+            return False
         return True
 
     def _apply_fmu_state(self, state) -> None:

@@ -8,10 +8,12 @@ failed call.
 """
 from __future__ import annotations
 
+import copy
 import gc
 import json
 import os
 import random
+import struct
 import sys
 from ctypes import byref, c_char
 
@@ -171,6 +173,60 @@ def rechecksummed_foreign_state(name: str) -> dict:
     result["step"] = st(fmu.doStep, 3e-3, 1e-3)
     fmu.freeFMUstate(kept)
     fmu.freeFMUstate(state)
+    fmu.terminate()
+    fmu.freeInstance()
+    return result
+
+
+def a_state_that_does_not_fit(name: str) -> dict:
+    """Re-framed payloads that decode but do not fit this FMU. Those the bytes and the variable
+    table tell (a variable short of a value, unknown or missing, an internal entry missing) are
+    refused by fmi2DeSerializeFMUstate. One that only the slave's restore can judge (every
+    internal entry a number where the slave keeps lists) reaches fmi2SetFMUstate, which is
+    refused; the instance is then as it was (its outputs, and a state taken of it, whose payload
+    and time are those taken before), and after a good state is set it steps on."""
+    fmu = open_fmu(name)
+    init(fmu)
+    for k in range(3):
+        fmu.doStep(k * 1e-3, 1e-3)
+    md = _DIRS[name][0]
+    outputs = [v.valueReference for v in md.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    state = fmu.getFMUstate()
+    blob = bytes(fmu.serializeFMUstate(state))
+    saved = json.loads(blob[FRAME_HEAD:-8])
+    first = sorted(saved["__vars__"])[0]
+    internal = sorted(set(saved) - {"__vars__", "time", "failure", "ready", "initializing"})
+
+    def misfit(change) -> bytes:
+        payload = copy.deepcopy(saved)
+        change(payload)
+        return reframed(blob, json.dumps(payload).encode())
+
+    result = {"first": first, "internal": internal, "deserialize": {}}
+    for label, change in (
+            ("a variable short of a value", lambda s: s["__vars__"][first].pop()),
+            ("an unknown variable", lambda s: s["__vars__"].update(no_such=[0.0])),
+            ("a variable missing", lambda s: s["__vars__"].pop(first)),
+            ("an internal entry missing", lambda s: s.pop(internal[0]))):
+        result["deserialize"][label] = st(fmu.deSerializeFMUstate, misfit(change))
+        fmu.setFMUstate(state)  # leaves the error state
+    before = list(fmu.getReal(outputs))
+    taken = fmu.getFMUstate()
+    taken_blob = bytes(fmu.serializeFMUstate(taken))
+    try:
+        unrestorable = fmu.deSerializeFMUstate(misfit(lambda s: s.update(dict.fromkeys(internal, 5))))
+    except FMICallException as exc:
+        result["deserialize unrestorable"] = exc.status
+        return result
+    result["deserialize unrestorable"] = 0
+    result["set"] = st(fmu.setFMUstate, unrestorable)
+    result["outputs kept"] = list(fmu.getReal(outputs)) == before
+    after = bytes(fmu.serializeFMUstate(fmu.getFMUstate()))
+    result["payload kept"] = after[FRAME_HEAD:-8] == taken_blob[FRAME_HEAD:-8]
+    result["time kept"] = [struct.unpack("<d", b[24:32])[0] for b in (after, taken_blob)]
+    result["set good"] = st(fmu.setFMUstate, state)
+    result["step"] = st(fmu.doStep, 3e-3, 1e-3)
     fmu.terminate()
     fmu.freeInstance()
     return result
@@ -401,7 +457,7 @@ CASES = {f.__name__: f for f in (
     refused_input_and_state_restore, input_makes_an_output_infinite,
     printf_directives_in_the_instance_name, debug_logging_categories, illegal_call_order,
     reused_states_and_instances, one_step_of_each, stepped_state_restored_in_initialization,
-    rechecksummed_foreign_state, nan_tolerance)}
+    rechecksummed_foreign_state, nan_tolerance, a_state_that_does_not_fit)}
 
 
 def main(argv: list[str]) -> int:

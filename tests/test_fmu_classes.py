@@ -1,6 +1,9 @@
 """Tier 2: the three slave classes instantiated directly, without building an FMU."""
 from __future__ import annotations
 
+import copy
+import json
+
 import numpy as np
 import pytest
 
@@ -386,3 +389,48 @@ def test_a_state_the_slave_cannot_use_is_refused_and_leaves_it_as_it_was():
         assert CdprPlant._fmu_state_to_bytes(plant._get_fmu_state()) == before
         assert plant.failure is None
     assert plant._set_fmu_state(CdprPlant._fmu_state_from_bytes(blob)) is True
+
+
+def test_the_decoder_alone_answers_whether_bytes_are_a_state_of_this_slave():
+    """Given the slave, _fmu_state_from_bytes checks all that the bytes and its variable table
+    tell: the variables (every one, none more, each of its length and type), the entries every
+    state holds and the slave's own internal keys. A payload that decodes but does not fit is
+    None (fmi2DeSerializeFMUstate: fmi2Error), with every problem logged by name; the slave's
+    own state decodes as it was saved."""
+    plant = initialized_plant()
+    for k in range(3):
+        assert plant.do_step(k * 1e-3, 1e-3)
+    blob = CdprPlant._fmu_state_to_bytes(plant._get_fmu_state())
+    saved = json.loads(blob)
+
+    def misfit(*changes):
+        state = copy.deepcopy(saved)
+        for change in changes:
+            change(state)
+        return json.dumps(state).encode()
+
+    misfits = {
+        "x with 2 values": misfit(lambda s: s["__vars__"]["x"].pop()),
+        "an unknown variable": misfit(lambda s: s["__vars__"].update(no_such=[1.0])),
+        "v missing": misfit(lambda s: s["__vars__"].pop("v")),
+        "a string in x": misfit(lambda s: s["__vars__"]["x"].__setitem__(0, "1.0")),
+        "a fraction in an Integer": misfit(
+            lambda s: s["__vars__"]["encoder_counts"].__setitem__(0, 1.5)),
+        "internal entry slack missing": misfit(lambda s: s.pop("slack")),
+        "an unknown entry": misfit(lambda s: s.update(extra=1)),
+        "time not a number": misfit(lambda s: s.update(time="soon")),
+        "ready not a boolean": misfit(lambda s: s.update(ready=1)),
+        "another slave's state": CdprPid._fmu_state_to_bytes(make(CdprPid)._get_fmu_state()),
+    }
+    messages(plant)
+    for label, data in misfits.items():
+        assert CdprPlant._fmu_state_from_bytes(data, plant) is None, label
+        logged = messages(plant)
+        assert len(logged) == 1 and logged[0][0] == "error", (label, logged)
+        assert "fmi2DeSerializeFMUstate refused" in logged[0][1], logged
+    both = misfit(lambda s: s["__vars__"]["x"].pop(), lambda s: s.pop("slack"))
+    assert CdprPlant._fmu_state_from_bytes(both, plant) is None
+    (_, text), = messages(plant)  # every problem, in one message
+    assert "variable 'x' has 2 values, not 3" in text and "entry 'slack' is missing" in text, text
+    assert CdprPlant._fmu_state_from_bytes(blob, plant) == saved
+    assert messages(plant) == []

@@ -96,6 +96,28 @@ def test_a_rechecksummed_frame_around_foreign_bytes_is_refused(paths, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_a_state_that_decodes_but_does_not_fit_is_refused_and_changes_nothing(paths, name):
+    """A re-framed payload with a variable short of a value, unknown or missing, or an internal
+    entry missing: fmi2DeSerializeFMUstate is fmi2Error (the decoder judges it, naming what is
+    wrong). Internal entries only the slave's restore can judge: fmi2SetFMUstate is fmi2Error,
+    the outputs, the slave's state and the time are as before, and with a good state set the
+    next fmi2DoStep is taken."""
+    result, out = run_case(paths, "a_state_that_does_not_fit", name)
+    assert result["deserialize"] == {k: ERROR for k in (
+        "a variable short of a value", "an unknown variable", "a variable missing",
+        "an internal entry missing")}, result
+    first, n = result["first"], out.count("but not to a state of this FMU")
+    assert n == 4 and f"variable '{first}' has " in out and "unknown variable 'no_such'" in out
+    assert f"variable '{first}' is missing" in out
+    assert f"internal entry '{result['internal'][0]}' is missing" in out
+    assert result["deserialize unrestorable"] == 0 and result["set"] == ERROR, result
+    assert "fmi2SetFMUstate refused: the slave cannot restore the state" in out
+    assert result["outputs kept"] and result["payload kept"], result
+    assert result["time kept"] == [3e-3, 3e-3], result
+    assert result["set good"] == 0 and result["step"] == 0, result
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_a_nan_tolerance_is_refused(paths, name):
     """fmi2SetupExperiment(toleranceDefined = true, tolerance = NaN) is fmi2Error, as NaN start
     and stop times are; a finite positive tolerance is fine."""

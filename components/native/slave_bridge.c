@@ -671,14 +671,17 @@ int slave_serialize(Slave *s, PyObject *state, char *bytes, size_t *size) {
 
 int slave_deserialize(Slave *s, const char *bytes, size_t size, PyObject **state) {
     GIL_TAKE;
-    PyObject *items[] = {py.PyBytes_FromStringAndSize(bytes, (Py_ssize_t)size)};
-    *state = invoke(s, s->cls, "_fmu_state_from_bytes", tuple_of(1, items));
+    /* the instance too: the decoder checks the bytes against its variables (logging why not) */
+    py.Py_IncRef(s->object);
+    PyObject *items[] = {py.PyBytes_FromStringAndSize(bytes, (Py_ssize_t)size), s->object};
+    *state = invoke(s, s->cls, "_fmu_state_from_bytes", tuple_of(2, items));
     if (*state == py.None) { /* decoded at once: bytes the slave cannot decode are no state */
         py.Py_DecRef(*state);
         *state = NULL;
         char message[1200];
         snprintf(message, sizeof message, "%s: fmi2DeSerializeFMUstate refused: the bytes are "
-                 "framed as a state of this FMU, but the slave cannot decode them", s->instance_name);
+                 "framed as a state of this FMU, but the slave cannot decode them as one of its "
+                 "states", s->instance_name);
         emit(s, BRIDGE_ERROR, "logStatusError", message);
     }
     GIL_GIVE;
