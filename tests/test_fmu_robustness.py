@@ -92,7 +92,7 @@ def test_a_rechecksummed_frame_around_foreign_bytes_is_refused(paths, name):
     assert set(result["restore_kept"].values()) == {0} and result["step"] == 0, result
     assert result["values_kept"] == [True] * 3, result
     assert "the slave cannot decode them" in out
-    assert "refused: not a state of this FMU" not in out  # never reaches fmi2SetFMUstate
+    assert "fmi2SetFMUstate refused" not in out  # never reaches fmi2SetFMUstate
 
 
 @pytest.mark.parametrize("name", NAMES)
