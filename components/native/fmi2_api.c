@@ -254,6 +254,9 @@ static char *path_from_uri(const char *uri) {
     } else if (strncmp(p, "file:", 5) == 0) {
         p += 5;
     }
+#ifdef _WIN32
+    if (p[0] == '/' && isalpha((unsigned char)p[1]) && p[2] == ':') ++p; /* file:///C:/... */
+#endif
     size_t n = strlen(p);
     char *out = malloc(n + 1), *o = out;
     if (!out) return NULL;

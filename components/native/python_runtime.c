@@ -3,7 +3,10 @@
  *
  * Build-time definitions (strings, optional): PYFMU_BUILD_LIBPYTHON, the libpython of the
  * Python that built the FMU, and PYFMU_BUILD_HOME, its prefix (where its standard library is).
+ *
+ * This file is the POSIX runtime layer (Linux); python_runtime_win.c is the Windows one.
  */
+#ifndef _WIN32
 #ifndef _GNU_SOURCE
 #define _GNU_SOURCE
 #endif
@@ -500,3 +503,5 @@ int python_runtime_start(const char *resources_dir, const char **message) {
     *message = outcome == 1 ? started_with : failure;
     return outcome == 1;
 }
+
+#endif /* !_WIN32 */

@@ -1,7 +1,7 @@
 /*
  * A minimal FMI 2.0 co-simulation master in C, for the tests: a host with no Python in it.
  *
- * It loads FMUs with dlopen, sets start values, initializes them, and couples them with Jacobi
+ * It loads FMUs with dlopen (LoadLibrary in its Windows build), sets start values, initializes them, and couples them with Jacobi
  * steps: at each communication point t_k = t0 + k h every FMU gets its connected inputs from
  * the outputs read after the previous step, then every FMU steps, then the outputs are read.
  * After initialization the outputs are read and propagated once, FMU by FMU in file order (so
@@ -21,13 +21,27 @@
  *
  * Exit codes: 0 done; 1 usage or system file; 2 a library; 3 an FMI call failed.
  */
-#include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
+
+#ifdef _WIN32 /* the Windows build (tests under wine): LoadLibrary for dlopen */
+#include <windows.h>
+/* as fmusim loads FMUs: their folder and the system folders, not PATH */
+#define dlopen(path, flags) \
+    ((void *)LoadLibraryExA(path, NULL, LOAD_LIBRARY_SEARCH_DLL_LOAD_DIR | LOAD_LIBRARY_SEARCH_DEFAULT_DIRS))
+#define dlsym(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
+static const char *dlerror(void) {
+    static char text[32];
+    snprintf(text, sizeof text, "error %lu", (unsigned long)GetLastError());
+    return text;
+}
+#else
+#include <dlfcn.h>
+#endif
 
 #define MAX_FMUS 16
 #define MAX_ITEMS 4096
