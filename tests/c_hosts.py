@@ -36,9 +36,21 @@ def compile_c_host(name: str, out_dir: Path) -> Path | None:
     return out
 
 
-def c_master_system(run, workdir: Path, stop: float, h: float, logging: bool = False) -> Path:
+def wine_path(path: Path) -> str:
+    """The Windows name of a file of this machine under wine (drive Z: is /)."""
+    return "Z:" + str(Path(path).resolve()).replace("/", "\\")
+
+
+def wine_uri(path: Path) -> str:
+    """The file URI a Windows host gives for ``path`` under wine: file:///Z:/..."""
+    return "file:///Z:" + Path(path).resolve().as_uri()[len("file://"):]
+
+
+def c_master_system(run, workdir: Path, stop: float, h: float, logging: bool = False,
+                    windows: bool = False) -> Path:
     """The system file of tests/c_host/master.c for a resolved run, with the FMUs unzipped
-    into ``workdir`` (a fresh folder outside the repository and the virtual environment)."""
+    into ``workdir`` (a fresh folder outside the repository and the virtual environment);
+    ``windows``: for the master's Windows build under wine (binaries/win64, Z: paths)."""
     from fmpy import extract, read_model_description
     lines = ["logging"] if logging else []
     vrs = {}
@@ -48,8 +60,13 @@ def c_master_system(run, workdir: Path, stop: float, h: float, logging: bool = F
         md = read_model_description(str(fmu))
         vrs[inst] = {v.name: v.valueReference for v in md.modelVariables}
         unzipped = Path(extract(str(fmu), unzipdir=str(workdir / inst)))
-        library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-        lines.append(f"fmu {inst} {library} {(unzipped / 'resources').as_uri()} {md.guid}")
+        if windows:
+            library = unzipped / "binaries" / "win64" / f"{md.coSimulation.modelIdentifier}.dll"
+            lines.append(f"fmu {inst} {wine_path(library)} {wine_uri(unzipped / 'resources')} "
+                         f"{md.guid}")
+        else:
+            library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+            lines.append(f"fmu {inst} {library} {(unzipped / 'resources').as_uri()} {md.guid}")
     for inst, values in run.parameters.items():
         for name, value in values.items():
             kind = run.types[inst][name].lower()
@@ -67,19 +84,79 @@ def c_master_system(run, workdir: Path, stop: float, h: float, logging: bool = F
     return path
 
 
-def threaded_instances(fmus: dict[str, Path], workdir: Path) -> list[str]:
+def threaded_instances(fmus: dict[str, Path], workdir: Path, windows: bool = False) -> list[str]:
     """The INSTANCE arguments of tests/c_host/threaded_host.c: instance name -> FMU file, each
-    unzipped into ``workdir``, printing all its Real outputs."""
+    unzipped into ``workdir``, printing all its Real outputs (``windows``: for its Windows
+    build under wine)."""
     from fmpy import extract, read_model_description
     out = []
     for inst, fmu in fmus.items():
         md = read_model_description(str(fmu))
         unzipped = Path(extract(str(fmu), unzipdir=str(workdir / inst)))
         library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+        uri = (unzipped / 'resources').as_uri()
+        if windows:
+            library = unzipped / "binaries" / "win64" / f"{md.coSimulation.modelIdentifier}.dll"
+            library, uri = wine_path(library), wine_uri(unzipped / "resources")
         vrs = ":".join(str(v.valueReference) for v in md.modelVariables
                        if v.causality == "output" and v.type == "Real")
-        out.append(f"{inst},{library},{(unzipped / 'resources').as_uri()},{md.guid},{vrs}")
+        out.append(f"{inst},{library},{uri},{md.guid},{vrs}")
     return out
+
+
+# --- Windows hosts under wine -----------------------------------------------------------------------
+WINDOWS_CC = "x86_64-w64-mingw32-gcc"
+
+
+def wine_missing() -> str | None:
+    """None when Windows hosts can be built and run here, else what is missing."""
+    missing = [tool for tool in (WINDOWS_CC, "wine") if shutil.which(tool) is None]
+    return (f"no {' or '.join(missing)} (Debian: apt-get install gcc-mingw-w64-x86-64 wine64)"
+            if missing else None)
+
+
+def compile_windows_c_host(name: str, out_dir: Path) -> Path:
+    """Cross-compile ``tests/c_host/<name>.c`` into ``out_dir/<name>.exe`` (static: the exe
+    needs no mingw DLL)."""
+    import fmpy
+    out = out_dir / f"{name}.exe"
+    proc = subprocess.run([WINDOWS_CC, "-O1", "-I", str(Path(fmpy.__file__).parent / "c-code"),
+                           "-o", str(out), str(HERE / "c_host" / f"{name}.c"), "-static",
+                           "-lpthread"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+@dataclass(frozen=True)
+class Wine:
+    """A private wine prefix (a Windows "machine" with no Python installed) and how to run a
+    Windows program in it, its output captured through pipes (a Windows Python's standard
+    streams need pipes under wine, not files)."""
+
+    prefix: Path
+
+    def env(self, **extra: str) -> dict[str, str]:
+        return {"PATH": "/usr/bin:/bin", "HOME": str(self.prefix.parent), "WINEPREFIX": str(self.prefix),
+                "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml=", "LANG": "C.UTF-8",
+                **extra}
+
+    def run(self, argv: list[str], cwd: Path, timeout: float = 600,
+            **extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["wine", *argv], capture_output=True, text=True, cwd=cwd,
+                              env=self.env(**extra), timeout=timeout)
+
+    def drive_c(self) -> Path:
+        return self.prefix / "drive_c"
+
+
+def make_wine(folder: Path) -> Wine:
+    """A fresh wine prefix in ``folder`` (wineboot: about two seconds)."""
+    wine = Wine(folder / "wineprefix")
+    proc = subprocess.run(["wineboot", "--init"], capture_output=True, text=True,
+                          env=wine.env(), timeout=300)
+    assert proc.returncode == 0 and wine.drive_c().is_dir(), proc.stderr[-2000:]
+    subprocess.run(["wineserver", "--wait"], env=wine.env(), timeout=300)
+    return wine
 
 
 # --- the machine's Pythons, and hiding them -------------------------------------------------------

@@ -11,7 +11,7 @@
  *
  * The search order: the Python runtime already in the process (the host's, or another FMU's),
  * PYFMU_PYTHON (a python.exe or a python3X.dll), the Python embedded in the FMU
- * (resources/python), the CPythons registered under Software\Python\PythonCore (PEP 514, the
+ * (resources/python-win64), the CPythons registered under Software\Python\PythonCore (PEP 514, the
  * user's then the machine's, newest first), the python.exe on PATH.
  */
 #ifdef _WIN32
@@ -213,7 +213,7 @@ static int from_embedded(Candidate *c, const char *resources_dir, Notes *notes) 
         note(notes, "  embedded: this FMU has none (no resources folder)\n");
         return 0;
     }
-    _snwprintf(dir, WPATH, L"%.4000ls\\python", resources);
+    _snwprintf(dir, WPATH, L"%.4000ls\\python-win64", resources);
     dir[WPATH - 1] = 0;
     for (wchar_t *p = dir; *p; ++p)
         if (*p == L'/') *p = L'\\';

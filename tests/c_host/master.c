@@ -28,20 +28,7 @@
 
 #include "fmi2Functions.h"
 
-#ifdef _WIN32 /* the Windows build (tests under wine): LoadLibrary for dlopen */
-#include <windows.h>
-/* as fmusim loads FMUs: their folder and the system folders, not PATH */
-#define dlopen(path, flags) \
-    ((void *)LoadLibraryExA(path, NULL, LOAD_LIBRARY_SEARCH_DLL_LOAD_DIR | LOAD_LIBRARY_SEARCH_DEFAULT_DIRS))
-#define dlsym(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
-static const char *dlerror(void) {
-    static char text[32];
-    snprintf(text, sizeof text, "error %lu", (unsigned long)GetLastError());
-    return text;
-}
-#else
-#include <dlfcn.h>
-#endif
+#include "dl_compat.h" /* dlopen: LoadLibraryEx in the Windows build */
 
 #define MAX_FMUS 16
 #define MAX_ITEMS 4096

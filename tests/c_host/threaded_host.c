@@ -12,7 +12,6 @@
  * "instantiated NAME SECONDS", the wall time of its fmi2Instantiate call.
  * Exit codes: 0 done; 1 usage; 2 a library; 3 an FMI call failed.
  */
-#include <dlfcn.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -21,6 +20,7 @@
 #include <time.h>
 
 #include "fmi2Functions.h"
+#include "dl_compat.h" /* dlopen: LoadLibraryEx in the Windows build */
 
 #define MAX_INSTANCES 16
 #define MAX_VRS 64
