@@ -510,7 +510,8 @@ FMI2_CS_FUNCTIONS = (
 
 
 def test_fmus_carry_the_front_end_only(paths, tmp_path):
-    """The default build (a C compiler is at hand here): our front end as the one binary,
+    """The default build (a C compiler is at hand here): our front end as the one binary (and
+    its Windows build where mingw-w64 is found, see test_windows.py),
     exporting every function of FMI 2.0 co-simulation; neither pythonfmu's binaries nor the
     module they load."""
     import ctypes
@@ -519,9 +520,10 @@ def test_fmus_carry_the_front_end_only(paths, tmp_path):
         with zipfile.ZipFile(path) as z:
             assert z.read(build.BINARY_KIND_MEMBER) == b"loader"
             binaries = [n for n in z.namelist() if n.startswith("binaries/")]
-            assert binaries == [f"binaries/linux64/{name}.so"]
+            windows = [f"binaries/win64/{name}.dll"] if build.windows_compiler() else []
+            assert sorted(binaries) == [f"binaries/linux64/{name}.so", *windows]  # our front end
             assert "resources/slavemodule.txt" not in z.namelist()
-            front_end = z.read(binaries[0])
+            front_end = z.read(f"binaries/linux64/{name}.so")
         copy = tmp_path / f"{name}.so"
         copy.write_bytes(front_end)
         lib = ctypes.CDLL(str(copy))
