@@ -218,10 +218,24 @@ def test_run_refuses_a_planted_fmu_in_one_line(good, fmu_dir, tmp_path, case):
     scratch.mkdir()
     env = {**os.environ, "TMPDIR": str(scratch)}
     proc = cli("run", scen, "--out", tmp_path / "out", "--fmus", fmu_dir, "--quiet", env=env)
-    assert proc.returncode == 1, proc.stderr
+    assert proc.returncode == 2, proc.stderr  # bad input: the run did not start
     assert proc.stderr.count("\n") == 1, proc.stderr
     line = proc.stderr.strip()
-    assert line.startswith("error: ") and str(fmu) in line and f"'{entry}'" in line
-    assert "internal error" not in line
+    assert line.startswith(f"error: {scen}: [fmus] pid: ") and str(fmu) in line, line
+    assert f"'{entry}'" in line and "internal error" not in line
     assert not (tmp_path / "out" / "summary.json").exists()
     assert not any(p.name.startswith("cosim_") for p in scratch.iterdir())
+
+
+def test_run_names_a_planted_fmu_with_the_scenarios_other_mistakes(good, fmu_dir, tmp_path):
+    """The archive is checked where the scenario's FMUs are read: one run tells both."""
+    fmu = planted(good, tmp_path / "evil.fmu", "../evil")
+    scen = tmp_path / "scenario.toml"
+    scen.write_text(f'[simulation]\nstep_size = -1\n\n[fmus]\npid = "{fmu.name}"\n')
+    proc = cli("run", scen, "--out", tmp_path / "out", "--fmus", fmu_dir, "--quiet")
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 2 and len(lines) == 2, proc.stderr
+    assert lines[0].startswith(f"error: {scen}: [simulation] step_size: "), lines
+    assert lines[1].startswith(f"error: {scen}: [fmus] pid: FMU '{fmu}' refused: "), lines
+    assert "'../evil'" in lines[1]
+    assert not (tmp_path / "out").exists()

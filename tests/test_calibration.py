@@ -138,7 +138,7 @@ def test_bad_poses_are_all_reported_and_nothing_is_written(fmu_dir, tmp_path, ca
     code = main(["calibrate", "scenarios/paper/rigid.toml", "--out", str(out), "--fmus",
                  str(fmu_dir), "--poses", str(pose_file)])
     lines = capsys.readouterr().err.splitlines()
-    assert code == 1 and not out.exists()
+    assert code == 2 and not out.exists()  # bad input: the experiment did not start
     assert [line.split(": ")[3].split(" [")[0] for line in lines] == ["pose 2", "pose 3", "pose 4"]
     assert "outside the workspace" in lines[0] and "below the exit points" in lines[1]
     assert "tau_rg[" in lines[2] and "below tau_min = 1 N" in lines[2]
@@ -146,11 +146,13 @@ def test_bad_poses_are_all_reported_and_nothing_is_written(fmu_dir, tmp_path, ca
 
 def test_too_few_poses_and_a_degenerate_design_fail_before_the_experiment(fmu_dir):
     few = default_poses(NOMINAL)[:MIN_POSES - 1]
-    with pytest.raises(CalibrationError, match="too few"):
+    with pytest.raises(CalibrationError, match="too few") as err:
         calibrate(parse_scenario({}), CalibrationSettings(poses=few), fmu_dir)
+    assert err.value.exit_status == 2  # bad input: nothing was held
     line = tuple((0.0, -0.5, z) for z in (0.0, 0.5, 1.0, 1.5))
-    with pytest.raises(CalibrationError, match="undetermined: b"):
+    with pytest.raises(CalibrationError, match="undetermined: b") as err:
         calibrate(parse_scenario({}), CalibrationSettings(poses=line), fmu_dir)
+    assert err.value.exit_status == 2
 
 
 def test_a_short_hold_is_not_still(fmu_dir):
@@ -159,6 +161,7 @@ def test_a_short_hold_is_not_still(fmu_dir):
     with pytest.raises(CalibrationError, match="not still after hold_time = 0.2 s") as err:
         calibrate(heavy, CalibrationSettings(hold_time=0.2), fmu_dir)
     assert len(str(err.value).splitlines()) == 12  # every pose
+    assert err.value.exit_status == 1  # the experiment ran and failed
 
 
 def test_calibration_table_lists_every_bad_key(tmp_path):

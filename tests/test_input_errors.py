@@ -84,10 +84,12 @@ def test_a_plant_that_is_not_a_plant_is_a_head_line_and_one_line_per_variable(tm
 
 
 def test_a_study_with_mistakes_of_its_own_and_of_its_fmus_comes_in_one_run(tmp_path, fmu_dir, capsys):
+    scenario = tmp_path / "base.toml"  # a mistake of the scenario that only its FMU can tell
+    scenario.write_text('[parameters.plant]\nfrobnicate = 1.0\n')
     path = tmp_path / "bad_study.toml"
     path.write_text(f"""
 [study]
-scenarios = ["{RIGID}"]
+scenarios = ["{scenario}"]
 seed = -1
 colour = 1
 [simulation]
@@ -108,12 +110,14 @@ values = [1.0, 2.0]
     rc = main(["study", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir), "--quiet"])
     expected = [("[study]", "unknown key 'colour'"), ("[study] seed", "-1 is not allowed"),
                 ("[simulation] stop_time", "expected a number, got str 'late'"),
+                ("[study] scenarios", f"{scenario}: [parameters.plant] frobnicate: FMU instance "
+                 "'plant' has no variable 'frobnicate'"),
                 ("[[vary]] 1 parameter", "has no variable 'J[4]'"),
-                ("[[vary]] 2 relative", "nominal is 0 (in scenario 'rigid'), so a relative "
-                 "spread leaves it 0: use absolute")]
+                ("[[vary]] 2 relative", "nominal is 0 (in scenario 'base'), so a relative "
+                 "spread leaves it 0: use absolute"),
+                ("[[vary]] 3 parameter", "'pid.Kp[1]' is set by [controller] kp, ki, kd")]
     lines = _errors(capsys)
-    # The grid on pid.Kp[1] is checked on a sample, which needs every draw: the first five
-    # lines are all that can be known until those are fixed.
+    # the base scenario's parameters and the reserved grid are known without any sample
     _one_line_each(lines, path, expected)
     assert rc == 2 and not (tmp_path / "out").exists()
 
@@ -126,7 +130,8 @@ def test_a_study_sample_that_sets_a_reserved_parameter_is_named(tmp_path, fmu_di
     lines = _errors(capsys)
     assert rc == 2 and len(lines) == 2, lines
     assert lines[0] == f"error: {path}: [study] seed: -1 is not allowed; it must be >= 0"
-    assert lines[1].startswith(f"error: {path}: [[vary]]: ") and "Kp[1]: is set by [controller]" in lines[1]
+    assert lines[1] == (f"error: {path}: [[vary]] 1 parameter: 'pid.Kp[1]' is set by "
+                        "[controller] kp, ki, kd"), lines
 
 
 # --- item 10: no internal errors from input ---------------------------------------------------
@@ -194,7 +199,7 @@ def test_calibrate_names_its_pose_file_and_takes_noise_free_measurements(tmp_pat
     rc = main(["calibrate", str(RIGID), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir),
                "--poses", str(poses), "--noise-x", "0", "--noise-zeta", "0"])
     lines = _errors(capsys)
-    assert rc == 1 and len(lines) == 1, lines
+    assert rc == 2 and len(lines) == 1, lines  # a design that cannot work is bad input
     assert lines[0].startswith(f"error: {poses}: poses: 3 poses are too few"), lines
 
 
@@ -204,7 +209,82 @@ def test_a_pose_that_is_not_finite_is_named(tmp_path, fmu_dir, capsys):
     rc = main(["calibrate", str(RIGID), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir),
                "--poses", str(poses)])
     lines = _errors(capsys)
-    assert rc == 2 and len(lines) == 1, lines
-    assert lines[0].startswith(f"error: {poses}: top level poses: ")
-    assert "pose 2: x = inf is not a finite number" in lines[0]
-    assert "pose 3: y = nan is not a finite number" in lines[0]
+    assert rc == 2 and lines == [  # one line per problem
+        f"error: {poses}: top level poses: pose 2: x = inf is not a finite number; a pose is "
+        "[x, y, z] in m",
+        f"error: {poses}: top level poses: pose 3: y = nan is not a finite number; a pose is "
+        "[x, y, z] in m"], lines
+
+
+def _no_experiment(monkeypatch):
+    """Fail the test if calibrate holds a pose (starts its experiment)."""
+    import orchestrator.cdpr.calibration as calibration
+
+    def hold(*args):
+        raise AssertionError("the experiment started")
+    monkeypatch.setattr(calibration, "hold_pose", hold)
+
+
+def test_calibrate_gets_the_design_options_and_output_folder_problems_in_one_run(
+        tmp_path, fmu_dir, capsys, monkeypatch):
+    _no_experiment(monkeypatch)
+    poses = tmp_path / "three.toml"
+    poses.write_text("poses = [[0.0, -0.5, 0.5], [0.1, -0.5, 0.5], [0.0, -0.4, 0.5]]\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine\n")
+    rc = main(["calibrate", str(RIGID), "--out", str(out), "--fmus", str(fmu_dir),
+               "--poses", str(poses), "--hold-time", "-1"])
+    lines = _errors(capsys)
+    assert rc == 2 and len(lines) == 3, lines
+    assert lines[0].startswith("error: command line: calibrate hold_time: "), lines
+    assert lines[1].startswith(f"error: {poses}: poses: 3 poses are too few"), lines
+    assert lines[2].startswith(f"error: --out {out}: holds files that 'cdpr-cosim calibrate' "
+                               "did not write (notes.txt)"), lines
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_calibrate_checks_its_output_folder_before_the_experiment(tmp_path, fmu_dir, capsys,
+                                                                   monkeypatch):
+    """--overwrite never deletes the pose file or an FMU calibrate reads; refused at once."""
+    _no_experiment(monkeypatch)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine\n")
+    poses = out / "poses.toml"
+    poses.write_text("poses = " + repr([list(p) for p in _default_poses()]) + "\n")
+    rc = main(["calibrate", str(RIGID), "--out", str(out), "--fmus", str(fmu_dir),
+               "--poses", str(poses), "--overwrite"])
+    lines = _errors(capsys)
+    assert rc == 2 and lines == [f"error: --out {out}: holds files that 'cdpr-cosim calibrate' "
+                                 f"did not write (notes.txt, poses.toml); --overwrite would "
+                                 f"delete '{poses}', which this command reads"], lines
+    assert poses.exists()
+    plant = out / "MyPlant.fmu"
+    import shutil
+    shutil.copy(fmu_dir / "CdprPlant.fmu", plant)
+    scenario = tmp_path / "mine.toml"
+    scenario.write_text(f'[fmus]\nplant = "{plant}"\n')
+    rc = main(["calibrate", str(scenario), "--out", str(out), "--fmus", str(fmu_dir),
+               "--overwrite"])
+    lines = _errors(capsys)
+    assert rc == 2 and len(lines) == 1 and f"--overwrite would delete '{plant}'" in lines[0], lines
+    assert plant.exists()
+
+
+def _default_poses():
+    from components.physics.params import RobotParams
+    from orchestrator.cdpr.calibration.poses import default_poses
+    return default_poses(RobotParams())
+
+
+def test_an_internal_error_has_an_exit_status_of_its_own(tmp_path, capsys, monkeypatch):
+    """3: a bug, neither bad input (2) nor work that failed (1)."""
+    import orchestrator.cdpr.runner as runner
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+    monkeypatch.setattr(runner, "load_checked", broken)
+    rc = main(["run", str(RIGID), "--out", str(tmp_path / "out")])
+    assert rc == 3 and _errors(capsys) == [
+        "error: internal error: ZeroDivisionError: a bug (rerun with --traceback)"]

@@ -208,5 +208,5 @@ def test_bad_input_found_after_the_schema_check_leaves_no_folder(tmp_path, fmu_d
     assert proc.returncode == 2 and "nowhere.fmu" in proc.stderr
     proc = cosim("study", tiny_study(tmp_path, scen), "--out", tmp_path / "no-cluster",
                  "--fmus", fmu_dir, "--quiet", "--scheduler", "tcp://127.0.0.1:9", timeout=120)
-    assert proc.returncode == 1 and "cannot connect to the Dask scheduler" in proc.stderr
+    assert proc.returncode == 2 and "cannot connect to the Dask scheduler" in proc.stderr
     assert not any((tmp_path / n).exists() for n in ("no-run", "no-study", "no-cluster"))

@@ -71,30 +71,47 @@ def _export(args) -> int:
 
 
 def _calibrate(args) -> int:
-    from .calibration import calibrate
+    from .calibration import calibrate, design_problems
+    from .calibration.experiment import experiment_setup
     from .calibration.output import write_calibration
+    from .outputs import OutputFolderError, check_output
     from .runner import resolve
     from .schema import (CalibrationSettings, Problems, ScenarioError, Table, load_poses,
                          read_scenario)
-    problems = Problems(args.scenario)  # the scenario's, the options' and the poses' at once
+    # The scenario's, the options', the pose file's, the design's and the output folder's
+    # problems at once, before the experiment.
+    problems = Problems(args.scenario)
     scenario = read_scenario(args.scenario, problems)
-    if scenario is not None:
-        resolve(scenario, args.fmus, problems)
+    fmus = resolve(scenario, args.fmus, problems).fmus if scenario is not None else {}
+    scenario_ok = scenario is not None and not problems.lines
     given = {k: getattr(args, k) for k in CalibrationSettings.CHECKS
              if k != "poses" and getattr(args, k, None) is not None}
     options = Problems("command line")
     settings = CalibrationSettings.from_table(Table(options, "calibrate", given))
     problems.extend(options.lines)
+    poses_ok = True
     if args.poses is not None:  # a file of its own: its messages name it
         try:
             settings = dataclasses.replace(settings, poses=load_poses(args.poses))
         except ScenarioError as exc:
             problems.extend(exc.problems)
+            poses_ok = False
+    setup = None
+    if scenario_ok and poses_ok:  # the design needs the nominal model of the scenario's FMUs
+        setup = experiment_setup(scenario, args.fmus)
+        problems.extend(design_problems(scenario, settings, setup, args.poses))
+    inputs = [args.scenario, *fmus.values(), args.poses]  # what --overwrite must not delete
+    try:
+        check_output(args.out, "calibrate", args.overwrite, inputs=inputs)
+    except OutputFolderError as exc:
+        problems.extend([str(exc)])
     problems.raise_if_any()
     from ..core.progress import TaskProgress
     with TaskProgress(0, f"calibrate {scenario.name}", "pose", enabled=not args.quiet) as progress:
-        cal = calibrate(scenario, settings, args.fmus, poses_source=args.poses, progress=progress)
-    written = write_calibration(cal, args.out, scenario.source, overwrite=args.overwrite)
+        cal = calibrate(scenario, settings, args.fmus, poses_source=args.poses, progress=progress,
+                        setup=setup)
+    written = write_calibration(cal, args.out, scenario.source, overwrite=args.overwrite,
+                                inputs=inputs)
     ident = cal.result.identifiability
     print(f"{scenario.name}: {len(cal.poses)} poses, rank {ident.rank}, condition "
           f"{ident.condition:.4g}, s^2 = {cal.result.residual_variance:.3g}; wrote "
@@ -417,7 +434,11 @@ def main(argv=None) -> int:
             raise
         print(f"error: internal error: {type(exc).__name__}: {exc} (rerun with --traceback)",
               file=sys.stderr)
-        return 2
+        return INTERNAL_ERROR
+
+
+#: The exit status of an internal error (a bug): neither bad input (2) nor failed work (1).
+INTERNAL_ERROR = 3
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 from fmpy import read_model_description
 
+from ..core import archive
 from ..core.algorithms import ALGORITHMS
 from ..core.errors import CosimError, Interrupted
 from ..core.execution import Execution, Outcome
@@ -88,10 +89,13 @@ def _model_variables(path, role: str) -> dict:
 
 def read_variables(fmus: dict, problems: Problems, keys: dict) -> dict:
     """Instance -> {variable name: fmpy ScalarVariable} of each FMU that can be read; each
-    that cannot is noted in ``problems`` under ``keys[role]`` and left out."""
+    that cannot, or whose archive is refused (:func:`~orchestrator.core.archive.verify`,
+    before its model description is read), is noted in ``problems`` under ``keys[role]``
+    and left out."""
     out = {}
     for role, path in fmus.items():
         try:
+            archive.verify(path)
             out[role] = _model_variables(path, role)
         except CosimError as exc:
             problems.add(keys[role], str(exc))

@@ -180,7 +180,18 @@ def _read(path, build: Callable, kind: str, problems: "Problems"):
 
 # --- checking values -----------------------------------------------------------------------
 class BadValue(ValueError):
-    """A value a key does not take; the message says what was given and what is allowed."""
+    """A value a key does not take; the message says what was given and what is allowed.
+
+    Attributes
+    ----------
+    lines : list of str
+        The problems, one line each: several when several items of a list are bad (the
+        message joins them), else the message alone.
+    """
+
+    def __init__(self, message: str, lines=()):
+        super().__init__(message)
+        self.lines = list(lines) or [message]
 
 
 def _got(value) -> str:
@@ -311,7 +322,8 @@ class Table:
         try:
             return check(self.data[key])
         except BadValue as exc:
-            self.fail(key, str(exc))
+            for line in exc.lines:  # one line per problem
+                self.fail(key, line)
             return default
 
     def fail(self, key: str | None, message: str) -> None:
@@ -1048,7 +1060,7 @@ def poses_value(value) -> tuple:
         except BadValue as exc:
             bad.append(f"pose {k}: {exc}")
     if bad:
-        raise BadValue("; ".join(bad))
+        raise BadValue("; ".join(bad), bad)
     return tuple(_pose(v) for v in value)
 
 
@@ -1077,7 +1089,7 @@ def _poses_setting(value, base_dir: Path | None):
         try:
             return load_poses(path)
         except ScenarioError as exc:
-            raise BadValue("; ".join(exc.problems)) from None
+            raise BadValue("; ".join(exc.problems), exc.problems) from None
     return poses_value(value)
 
 

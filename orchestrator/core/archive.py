@@ -63,7 +63,11 @@ class ArchiveRefused(CosimError):
         Every unsafe or damaged entry (empty when the archive cannot be opened at all).
     detail : str
         The message without the FMU's name.
+    exit_status : int
+        2: an FMU the user gave is bad input; nothing of it ran.
     """
+
+    exit_status = 2
 
     def __init__(self, path, detail: str, problems=()):
         self.path, self.detail, self.problems = str(path), detail, list(problems)

@@ -8,8 +8,11 @@ class CosimError(Exception):
     Attributes
     ----------
     exit_status : int
-        The command line's exit status for it: 1 (a run or a check failed); the errors of bad
-        input (files, options, output folders) set 2.
+        The command line's exit status for it, one rule: 1, the work started and failed (a
+        run, a check, a calibration experiment); 2 (set by the errors of bad input), the
+        command did not start its work because of what the user gave it (an option, a file
+        and the FMUs it names, an output folder, a scheduler it cannot reach). An error that
+        is not a CosimError is a bug: the command line exits 3.
     """
 
     exit_status = 1

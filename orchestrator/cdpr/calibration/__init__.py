@@ -11,10 +11,12 @@ import numpy as np
 from ..schema import CalibrationSettings, Scenario
 from .experiment import ExperimentSetup, experiment_setup, hold_pose, hold_problems, with_noise
 from .identify import Identification, Noise, design_identifiability, identify, rank_problem
-from .model import N_PARAMETERS, CalibrationError, pose_command, pose_problems
+from .model import (N_PARAMETERS, CalibrationDesignError, CalibrationError, pose_command,
+                    pose_problems)
 from .poses import default_poses
 
-__all__ = ["Calibration", "CalibrationError", "calibrate", "calibrated_scenario"]
+__all__ = ["Calibration", "CalibrationDesignError", "CalibrationError", "calibrate",
+           "calibrated_scenario", "design_problems"]
 
 #: Fewest poses: 6 K measurements for 17 unknowns, and at least 7 left for the residual variance.
 MIN_POSES = 4
@@ -42,33 +44,57 @@ def _design_problems(poses, setup: ExperimentSetup, s: CalibrationSettings, nois
     return [problem] if problem else []
 
 
+def _poses(settings: CalibrationSettings, setup: ExperimentSetup) -> tuple:
+    """The poses to hold: the settings' own, else the default set of the nominal robot."""
+    return settings.poses if settings.poses is not None else default_poses(setup.nominal)
+
+
+def _where(scenario: Scenario, settings: CalibrationSettings, poses_source: str | None) -> str:
+    """What the messages about the poses name: their file, else the scenario."""
+    return (f"{poses_source}: poses" if poses_source is not None and settings.poses is not None
+            else f"{scenario.source}: calibration")
+
+
+def design_problems(scenario: Scenario, settings: CalibrationSettings, setup: ExperimentSetup,
+                    poses_source: str | None = None) -> list[str]:
+    """Every reason the poses cannot make a calibration, known before anything is held (too
+    few poses, one outside the nominal workspace, a rank-deficient design), one line each
+    (``file: where: what``); ``poses_source`` as for :func:`calibrate`."""
+    where = _where(scenario, settings, poses_source)
+    noise = Noise(settings.noise_x, settings.noise_zeta)
+    return [f"{where}: {p}" for p in _design_problems(_poses(settings, setup), setup, settings,
+                                                        noise)]
+
+
 def calibrate(scenario: Scenario, settings: CalibrationSettings, fmu_dir,
               seed_offset: int = 0, poses_source: str | None = None,
-              progress=None) -> Calibration:
+              progress=None, setup: ExperimentSetup | None = None) -> Calibration:
     """Run the calibration experiment on the scenario's plant and identify its parameters.
 
     The noise is seeded by (``settings.seed``, ``seed_offset``): a study passes the sample.
     ``poses_source`` names the file of ``settings.poses`` in the messages about the poses
     (None: they are the scenario's). ``progress`` (a
     :class:`~orchestrator.core.progress.TaskProgress` of one task per pose, or None) is told of
-    each pose held and of the identification.
+    each pose held and of the identification. ``setup`` is the scenario's
+    :func:`~.experiment.experiment_setup` when the caller has it already.
 
     Raises
     ------
+    CalibrationDesignError
+        Listing every bad pose or a rank-deficient design (:func:`design_problems`), before
+        anything is held.
     CalibrationError
-        Listing every bad pose, a rank-deficient design (before anything runs), every hold
-        that failed or did not come to rest, or a failed fit.
+        Listing every hold that failed or did not come to rest, or a failed fit.
     CosimError
         If the scenario cannot be run.
     """
-    setup = experiment_setup(scenario, fmu_dir)
-    poses = settings.poses if settings.poses is not None else default_poses(setup.nominal)
+    setup = experiment_setup(scenario, fmu_dir) if setup is None else setup
+    poses = _poses(settings, setup)
     noise = Noise(settings.noise_x, settings.noise_zeta)
-    where = (f"{poses_source}: poses" if poses_source is not None and settings.poses is not None
-             else f"{scenario.source}: calibration")
-    problems = _design_problems(poses, setup, settings, noise)
+    where = _where(scenario, settings, poses_source)
+    problems = design_problems(scenario, settings, setup, poses_source)
     if problems:
-        raise CalibrationError("\n".join(f"{where}: {p}" for p in problems))
+        raise CalibrationDesignError("\n".join(problems))
     commands = [pose_command(x, setup.nominal, settings.min_tension, 1e3) for x in poses]
     holds = []
     if progress is not None:

@@ -36,6 +36,13 @@ class CalibrationError(CosimError):
     """The calibration cannot be done as asked; the message lists every problem."""
 
 
+class CalibrationDesignError(CalibrationError):
+    """Poses that cannot make a calibration (too few, outside the workspace, a rank-deficient
+    design), found before anything is held: bad input (exit status 2)."""
+
+    exit_status = 2
+
+
 class PoseCommand(NamedTuple):
     """What the nominal model commands to hold the EE at a pose."""
 

@@ -95,11 +95,12 @@ def _plot(cal: Calibration, path: Path) -> None:
     plt.close(fig)
 
 
-def write_calibration(cal: Calibration, out_dir, source: str, overwrite: bool = False) -> dict:
+def write_calibration(cal: Calibration, out_dir, source: str, overwrite: bool = False,
+                      inputs=()) -> dict:
     """Write calibration.toml, report.md and residuals.png into ``out_dir``, all or none.
 
     ``out_dir`` is claimed for ``calibrate`` (:func:`~..outputs.claim_output`, with
-    ``overwrite``).
+    ``overwrite``, which never deletes ``source`` or ``inputs``: the FMUs, the pose file).
 
     Returns
     -------
@@ -107,7 +108,7 @@ def write_calibration(cal: Calibration, out_dir, source: str, overwrite: bool = 
         File name -> path written.
     """
     out_dir = Path(out_dir)
-    claim_output(out_dir, "calibrate", overwrite, inputs=[source])
+    claim_output(out_dir, "calibrate", overwrite, inputs=[source, *inputs])
     tmp = Path(tempfile.mkdtemp(prefix=".calibration-", dir=out_dir))
     try:
         (tmp / "calibration.toml").write_text(_toml(cal, source))

@@ -41,6 +41,13 @@ class StudyInterrupted(CosimError):
     """The study stopped before every sample ran; what ran is kept in samples.csv."""
 
 
+class ClusterError(CosimError):
+    """A cluster the command cannot use as given (--scheduler, --workers): bad input, nothing
+    ran (exit status 2)."""
+
+    exit_status = 2
+
+
 # --- the worker side ---------------------------------------------------------------------------
 def fmu_cache_dir() -> Path:
     """This user's private cache of FMUs by content hash, created when missing.
@@ -214,9 +221,9 @@ class Engine:
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None):
         if workers is not None and workers < 1:
-            raise CosimError(f"--workers {workers}: it must be >= 1")
+            raise ClusterError(f"--workers {workers}: it must be >= 1")
         if scheduler is not None and workers is not None:
-            raise CosimError("--workers applies to the local cluster only; a running cluster "
+            raise ClusterError("--workers applies to the local cluster only; a running cluster "
                              "(--scheduler) has the workers it was started with")
         self.scheduler, self.workers = scheduler, workers
         self.client = self.cluster = None
@@ -230,7 +237,7 @@ class Engine:
             try:
                 self.client = Client(self.scheduler, timeout="20s")
             except (OSError, TimeoutError, ValueError) as exc:  # ValueError: not an address
-                raise CosimError(f"cannot connect to the Dask scheduler at '{self.scheduler}': "
+                raise ClusterError(f"cannot connect to the Dask scheduler at '{self.scheduler}': "
                                  f"{exc}") from None
         else:
             n = self.workers or os.cpu_count() or 1
@@ -263,7 +270,7 @@ class Engine:
         try:
             self.client.wait_for_workers(1, timeout=timeout)
         except TimeoutError:
-            raise CosimError(f"no Dask worker connected to '{self.scheduler}' within "
+            raise ClusterError(f"no Dask worker connected to '{self.scheduler}' within "
                              f"{timeout:g} s") from None
 
     def blobs(self, files: dict) -> dict:

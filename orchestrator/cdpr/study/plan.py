@@ -6,7 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..runner import find_fmus, read_variables, system_problems
-from ..scenario import GAIN_VARIABLES, check_reference_model, scenario_parameters, scenario_record
+from ..scenario import (GAIN_VARIABLES, RESERVED, check_reference_model, scenario_parameters,
+                        scenario_record)
 from ..schema import Problems, Scenario, Study, StudyError, build_scenario, read_study, read_toml
 from .rows import TAIL_COLUMNS
 from .samples import canonical_digest, file_digest, sample_values
@@ -92,7 +93,9 @@ class Plan:
 
 @dataclass(frozen=True)
 class _Base:
-    """One scenario of the study as planned: its table, its FMUs and their variables."""
+    """One scenario of the study as planned: its table, its FMUs and their variables;
+    ``usable`` False when it or its FMUs have problems (noted), so that it is not run but its
+    [[vary]] entries are still checked against the FMUs that could be read."""
 
     path: str
     data: dict
@@ -100,6 +103,7 @@ class _Base:
     fmus: dict
     variables: dict
     digests: dict
+    usable: bool = True
 
 
 def _scenario_problems(problems: Problems, where: str, scenario_problems: Problems) -> None:
@@ -108,8 +112,8 @@ def _scenario_problems(problems: Problems, where: str, scenario_problems: Proble
 
 
 def _base(study: Study, path: str, fmu_dir, problems: Problems) -> _Base | None:
-    """The scenario as the study changes it, checked against its FMUs; None (the reasons in
-    ``problems``) when it has problems."""
+    """The scenario as the study changes it, checked against its FMUs (the problems noted in
+    ``problems``, the base then not ``usable``); None when its file cannot be read."""
     src = study.source
     try:
         data = read_toml(Path(path), "scenario", StudyError)
@@ -128,10 +132,11 @@ def _base(study: Study, path: str, fmu_dir, problems: Problems) -> _Base | None:
     fmus = find_fmus(base, fmu_dir, checked)
     variables = read_variables(fmus, checked, {r: f"FMU '{p}' ({r})" for r, p in fmus.items()})
     system_problems(base, fmus, variables, checked)
+    scenario_parameters(base, variables, checked)  # its own [parameters], before any sample
     scenario_record(base, variables, checked)
     _scenario_problems(problems, "[study] scenarios", checked)
     if own.lines or checked.lines:
-        return None
+        return _Base(path, data, base, fmus, variables, {}, usable=False)
     return _Base(path, data, base, fmus, variables,
                  {role: file_digest(p) for role, p in fmus.items()})
 
@@ -149,10 +154,12 @@ def _nominal(v, base: _Base):
 
 
 def _vary_problem(v, base: _Base) -> str | None:
-    """Why the FMU cannot take the varied parameter ``v``, or None."""
+    """Why the FMU cannot take the varied parameter ``v`` (or no scenario may set it), or None."""
     if v.target == "controller":
         return None
-    if v.target not in base.variables:
+    if (v.target, v.name) in RESERVED:
+        return f"'{v.column}' {RESERVED[(v.target, v.name)]}"
+    if v.target not in base.scenario.roles:
         return (f"'{v.column}': scenario '{base.scenario.name}' has no {v.target} FMU "
                 "(the estimator runs only with an [estimator] table)")
     variables = base.variables[v.target]
@@ -173,6 +180,10 @@ def _nominals(study: Study, base: _Base, problems: Problems) -> dict | None:
     to vary around, or a relative spread of a nominal value 0)."""
     out, ok = {}, True
     for v in study.vary:
+        if v.target != "controller" and v.target in base.scenario.roles \
+                and v.target not in base.variables:
+            ok = False  # its FMU is missing or unreadable, noted where it is looked for
+            continue
         problem = _vary_problem(v, base)
         if problem is None and v.random:
             out[v.column] = _nominal(v, base)
@@ -293,6 +304,9 @@ def plan_problems(study: Study, fmu_dir, problems: Problems, measures=(),
     for path in study.scenarios:
         base = _base(study, path, fmu_dir, problems)
         if base is None:
+            continue
+        if not base.usable:  # not run; its [[vary]] entries are checked all the same
+            _nominals(study, base, problems)
             continue
         name = base.scenario.name
         if name in bases:
