@@ -239,3 +239,18 @@ def test_run_names_a_planted_fmu_with_the_scenarios_other_mistakes(good, fmu_dir
     assert lines[1].startswith(f"error: {scen}: [fmus] pid: FMU '{fmu}' refused: "), lines
     assert "'../evil'" in lines[1]
     assert not (tmp_path / "out").exists()
+
+
+def test_study_refuses_a_planted_fmu_before_it_starts_a_cluster(good, fmu_dir, tmp_path):
+    fmu = planted(good, tmp_path / "evil.fmu", "../evil")
+    scen = tmp_path / "scenario.toml"
+    scen.write_text(f'[simulation]\nstop_time = 0.01\n\n[fmus]\npid = "{fmu.name}"\n')
+    study = tmp_path / "study.toml"
+    study.write_text(f'[study]\nscenarios = ["{scen}"]\n[[vary]]\nparameter = "plant.m"\n'
+                     'draw = "grid"\nvalues = [20.0, 21.0]\n')
+    proc = cli("study", study, "--out", tmp_path / "out", "--fmus", fmu_dir, "--quiet")
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"error: {study}: [study] scenarios: {scen}: "), lines
+    assert f"FMU '{fmu}' refused" in lines[0] and "'../evil'" in lines[0]
+    assert not (tmp_path / "out").exists()
