@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -156,9 +157,9 @@ def run_folder(tmp_path, fmu_dir):
     return out
 
 
-def tiny_study(tmp_path: Path, scenario: Path) -> Path:
-    path = tmp_path / "tiny_study.toml"
-    path.write_text(f'[study]\nscenarios = ["{scenario}"]\nsamples = 1\n[[vary]]\n'
+def tiny_study(tmp_path: Path, scenario: Path, name: str = "tiny_study.toml", seed: int = 0) -> Path:
+    path = tmp_path / name
+    path.write_text(f'[study]\nscenarios = ["{scenario}"]\nsamples = 1\nseed = {seed}\n[[vary]]\n'
                     'parameter = "plant.m"\ndraw = "uniform"\nrelative = 0.05\n')
     return path
 
@@ -210,3 +211,143 @@ def test_bad_input_found_after_the_schema_check_leaves_no_folder(tmp_path, fmu_d
                  "--fmus", fmu_dir, "--quiet", "--scheduler", "tcp://127.0.0.1:9", timeout=120)
     assert proc.returncode == 1 and "cannot connect to the Dask scheduler" in proc.stderr
     assert not any((tmp_path / n).exists() for n in ("no-run", "no-study", "no-cluster"))
+
+
+def entries(folder: Path) -> list:
+    return sorted(p.name for p in folder.iterdir())
+
+
+FOREIGN = ("notes.txt", "old-results.csv", "plots", "z.txt")  # what a user put beside results
+
+
+def add_foreign_files(folder: Path) -> str:
+    """Put FOREIGN into ``folder``; the list a refusal names (the first three)."""
+    for name in FOREIGN:
+        (folder / name).mkdir() if name == "plots" else (folder / name).write_text("mine")
+    return "notes.txt, old-results.csv, plots, ..."
+
+
+def test_run_into_its_own_folder_holding_other_files_is_refused(tmp_path, fmu_dir, run_folder):
+    """The complaint of item 8: run into a used folder left unrelated old files beside the new
+    results. Its own folder is used again only when it holds nothing but run's files."""
+    before = {n: (run_folder / n).read_bytes() for n in entries(run_folder)}
+    named = add_foreign_files(run_folder)
+    scen = tmp_path / "scenario.toml"
+    proc = cosim("run", scen, "--out", run_folder, "--fmus", fmu_dir, "--quiet")
+    assert proc.returncode == 2
+    assert proc.stderr == (f"error: --out {run_folder}: holds files that 'cdpr-cosim run' did "
+                           f"not write ({named}); use another --out folder, or add --overwrite "
+                           "to empty it first\n")
+    assert {n: (run_folder / n).read_bytes() for n in before} == before
+    proc = cosim("run", scen, "--out", run_folder, "--fmus", fmu_dir, "--quiet", "--overwrite")
+    assert proc.returncode == 0, proc.stderr
+    assert entries(run_folder) == [".cdpr-cosim.json", "results.csv", "summary.json"]
+
+
+def test_export_into_its_own_folder_holding_other_files_is_refused(tmp_path, fmu_dir):
+    out = tmp_path / "export"
+    scen = scenario_file(tmp_path, 0.05)
+    assert cosim("export", scen, "--out", out, "--fmus", fmu_dir).returncode == 0
+    written = entries(out)
+    assert written == [".cdpr-cosim.json", "osp", "scenario.ssp"]
+    again = cosim("export", scen, "--out", out, "--fmus", fmu_dir)  # its own files: replaced
+    assert again.returncode == 0, again.stderr
+    other = cosim("export", scenario_file(tmp_path, 0.05, "other.toml"), "--out", out, "--fmus", fmu_dir)
+    assert other.returncode == 2 and "did not write (scenario.ssp)" in other.stderr, other.stderr
+    named = add_foreign_files(out)
+    proc = cosim("export", scen, "--out", out, "--fmus", fmu_dir)
+    assert proc.returncode == 2 and f"did not write ({named})" in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    proc = cosim("export", scen, "--out", out, "--fmus", fmu_dir, "--overwrite")
+    assert proc.returncode == 0, proc.stderr
+    assert entries(out) == written
+
+
+def test_workspace_into_its_own_folder_holding_other_files_is_refused(tmp_path):
+    out = tmp_path / "ws"
+    args = ("workspace", "paper4", "--grid", "-1:1:2,-1:1:2,0:1:2", "--out", out, "--quiet")
+    assert cosim(*args).returncode == 0
+    written = entries(out)
+    assert written == [".cdpr-cosim.json", "points.csv", "workspace.json", "workspace.png"]
+    assert cosim(*args).returncode == 0  # its own files: replaced
+    named = add_foreign_files(out)
+    proc = cosim(*args)
+    assert proc.returncode == 2 and f"'cdpr-cosim workspace' did not write ({named})" in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    assert cosim(*args, "--overwrite").returncode == 0
+    assert entries(out) == written
+
+
+def test_reproduce_refuses_its_folder_before_building_the_fmus(tmp_path):
+    """A refused folder is refused at once, not after the FMU build (about 10 s)."""
+    out = tmp_path / "used"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    proc = cosim("reproduce", "--out", out, "--fmus", tmp_path / "fmus", "--quiet")
+    assert proc.returncode == 2 and "did not write (notes.txt)" in proc.stderr, proc.stderr
+    assert not (tmp_path / "fmus").exists()  # nothing was built
+    assert entries(out) == ["notes.txt"]
+
+
+def test_reproduce_into_its_own_folder_holding_other_files_is_refused(tmp_path):
+    out = tmp_path / "reproduced"
+    out.mkdir()
+    (out / ".cdpr-cosim.json").write_text('{"command": "reproduce"}\n')
+    (out / "rigid").mkdir()
+    (out / "table.md").write_text("an earlier table")
+    named = add_foreign_files(out)
+    proc = cosim("reproduce", "--out", out, "--fmus", tmp_path / "fmus", "--quiet", timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert f"'cdpr-cosim reproduce' did not write ({named})" in proc.stderr
+    assert not (tmp_path / "fmus").exists()
+    assert entries(out) == sorted([".cdpr-cosim.json", "rigid", "table.md", *FOREIGN])
+
+
+def test_tune_overwrite_never_deletes_the_fmus_it_reads(tmp_path, fmu_dir):
+    """`tune --fmus OUT/fmus --out OUT --overwrite` must not empty OUT: the FMUs are inputs."""
+    out = tmp_path / "out"
+    shutil.copytree(fmu_dir, out / "fmus")
+    (out / "notes.txt").write_text("mine")
+    proc = cosim("tune", scenario_file(tmp_path, 0.05), "--out", out, "--fmus", out / "fmus",
+                 "--budget", "2", "--workers", "1", "--quiet", "--overwrite")
+    assert proc.returncode == 2, proc.stderr
+    assert "--overwrite would delete" in proc.stderr and str(out / "fmus") in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    assert entries(out / "fmus") == entries(fmu_dir) and entries(out) == ["fmus", "notes.txt"]
+
+
+def test_study_overwrite_into_another_studys_folder_starts_over(tmp_path, fmu_dir):
+    out = tmp_path / "study"
+    scen = scenario_file(tmp_path, 0.05, "s.toml")
+    first = cosim("study", tiny_study(tmp_path, scen), "--out", out, "--fmus", fmu_dir,
+                  "--workers", "1", "--quiet", "--keep-results")
+    assert first.returncode == 0, first.stderr
+    assert (out / "results").is_dir()
+    second = tiny_study(tmp_path, scen, "second.toml", seed=7)
+    args = ("study", second, "--out", out, "--fmus", fmu_dir, "--workers", "1", "--quiet")
+    refused = cosim(*args)
+    assert refused.returncode == 2 and "belongs to another study" in refused.stderr
+    assert "--overwrite to start over" in refused.stderr
+    again = cosim(*args, "--overwrite")
+    assert again.returncode == 0, again.stderr
+    assert json.loads((out / "study.json").read_text())["study_file"] == str(second)
+    assert data_rows(out / "samples.csv") == 1
+    assert not (out / "results").exists()  # the first study's files went with it
+    assert json.loads((out / ".cdpr-cosim.json").read_text()) == {"command": "study"}
+
+
+def test_study_overwrite_never_starts_over_in_a_folder_holding_its_inputs(tmp_path, fmu_dir):
+    """The study's scenario kept in its output folder: used (it is not a foreign file), and
+    never deleted to start over."""
+    out = tmp_path / "study"
+    out.mkdir()
+    scen = scenario_file(out, 0.05, "s.toml")
+    first = cosim("study", tiny_study(tmp_path, scen), "--out", out, "--fmus", fmu_dir,
+                  "--workers", "1", "--quiet")
+    assert first.returncode == 0, first.stderr
+    before = (out / "samples.csv").read_text()
+    proc = cosim("study", tiny_study(tmp_path, scen, "second.toml", seed=7), "--out", out,
+                 "--fmus", fmu_dir, "--workers", "1", "--quiet", "--overwrite")
+    assert proc.returncode == 2 and f"--overwrite would delete '{scen}'" in proc.stderr, proc.stderr
+    assert proc.stderr.count("\n") == 1
+    assert scen.is_file() and (out / "samples.csv").read_text() == before

@@ -147,13 +147,14 @@ def _workspace(args) -> int:
         axes = parse_grid(args.grid)
     except ValueError as exc:
         raise _UsageError(f"--grid {exc}") from None
-    check_output(args.out, "workspace", args.overwrite, inputs=[robot.file])
+    writes = ("workspace.json", "points.csv", "workspace.png")
+    check_output(args.out, "workspace", args.overwrite, inputs=[robot.file], writes=writes)
     methods = ("lp",) if args.method == "lp" else ("lp", args.method)
     with TaskProgress(axes[0].count, f"workspace {robot.name}", "x plane",
                       enabled=not args.quiet) as progress:
         result = evaluate(robot, axes, args.payload, methods, progress)
     from .outputs import claim_output
-    claim_output(args.out, "workspace", args.overwrite, inputs=[robot.file])
+    claim_output(args.out, "workspace", args.overwrite, inputs=[robot.file], writes=writes)
     info = write_workspace(robot, result, args.out, args.payload, args.method)
     if args.json:
         print(json.dumps(info, indent=2))

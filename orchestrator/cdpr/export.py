@@ -191,6 +191,9 @@ def ssp_schema_problems(ssd: etree._Element) -> list[str]:
 def export(scenario: Scenario, out_dir, fmu_dir="fmus", overwrite: bool = False) -> dict:
     """Write ``DIR/<scenario>.ssp`` and ``DIR/osp/OspSystemStructure.xml`` (FMUs beside it).
 
+    ``out_dir`` is claimed for ``export`` (:func:`~.outputs.claim_output`, with ``overwrite``):
+    a folder of ``export`` holding anything else (another scenario's ``.ssp`` too) is refused.
+
     Returns
     -------
     dict
@@ -207,8 +210,9 @@ def export(scenario: Scenario, out_dir, fmu_dir="fmus", overwrite: bool = False)
     problems = ssp_schema_problems(ssd)
     if problems:
         raise CosimError(f"exported SSD for '{scenario.name}' is not valid SSP 1.0: {problems[0]}")
-    claim_output(out_dir, "export", overwrite, inputs=[scenario.source, *run.system.fmus.values()])
     ssp_path = out_dir / f"{scenario.name}.ssp"
+    claim_output(out_dir, "export", overwrite, inputs=[scenario.source, *run.system.fmus.values()],
+                 writes=(ssp_path.name, "osp"))
     packed = {Path(path).name: portable_fmu(Path(path).read_bytes())
               for path in dict.fromkeys(run.system.fmus.values())}
     with zipfile.ZipFile(ssp_path, "w", zipfile.ZIP_DEFLATED) as z:

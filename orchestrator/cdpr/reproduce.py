@@ -21,9 +21,9 @@ from . import plotting
 from ..core.child import python_module
 from ..core.errors import CosimError
 from ..core.progress import TaskProgress
-from .outputs import claim_output
+from .outputs import check_output, claim_output, folder_owner
 from .results import Results
-from .runner import run_scenario
+from .runner import RUN_FILES, run_scenario
 from .schema import MODEL_GAINS, load_scenario
 
 logger = logging.getLogger(__name__)
@@ -34,6 +34,10 @@ STRATEGIES = tuple(MODEL_GAINS)
 BEYOND = ("elasto_static_winch_ff", "elasto_dynamic_winch_ff")
 #: Every strategy reproduce runs, the paper's first.
 ALL_STRATEGIES = STRATEGIES + BEYOND
+#: What reproduce writes into its folder (a run's folder per strategy, the table, the summary,
+#: the figures), and all its folder may hold besides its FMUs.
+REPRODUCE_FILES = (*ALL_STRATEGIES, "table.md", "summary.json", "path_3d.png", "error_norm.png",
+                   "error_z.png", "rms_bars.png")
 #: Paper Fig. 4 / §3.3 (RMS of ||delta p|| in mm; the paper gives no RMS delta z values).
 PAPER = {"rigid": {"rms_norm_mm": 8.27}, "elasto_static": {"rms_norm_mm": 1.41},
          "elasto_dynamic": {"rms_norm_mm": 0.31}}
@@ -78,9 +82,9 @@ def ensure_fmus(fmu_dir) -> None:
 
 
 def _run_one(args):
-    name, scenario_path, out_dir, fmu_dir = args
+    name, scenario_path, out_dir, fmu_dir, overwrite = args
     scenario = load_scenario(scenario_path)
-    return name, run_scenario(scenario, out_dir, fmu_dir, progress=False)
+    return name, run_scenario(scenario, out_dir, fmu_dir, progress=False, overwrite=overwrite)
 
 
 def _fmt(value, digits=2):
@@ -141,6 +145,10 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
     write summary, table and figures; ``progress``: show each scenario done (a bar on a
     terminal, a line otherwise).
 
+    ``out_dir`` (and each strategy's run folder in it) is checked before the FMUs are built,
+    and claimed for ``reproduce`` (:func:`~.outputs.claim_output`, with ``overwrite``) after:
+    a folder of ``reproduce`` holding anything else than :data:`REPRODUCE_FILES` is refused.
+
     Returns
     -------
     dict
@@ -150,12 +158,17 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
     started = time.perf_counter()
     # The slowest runs (the elasto-dynamic predictors) first, so that the pool ends together.
     order = sorted(ALL_STRATEGIES, key=lambda n: not n.startswith("elasto_dynamic"))
-    tasks = [(name, str(scenario_path(name)), str(out_dir / name), str(fmu_dir)) for name in order]
+    tasks = [(name, str(scenario_path(name)), str(out_dir / name), str(fmu_dir), overwrite)
+             for name in order]
     jobs = jobs or min(len(tasks), os.cpu_count() or 1)
+    check_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir], writes=REPRODUCE_FILES)
+    if folder_owner(out_dir) == "reproduce":  # its run folders are used again: check them too
+        for name in order:
+            check_output(out_dir / name, "run", overwrite, inputs=[fmu_dir], writes=RUN_FILES)
     with TaskProgress(len(tasks), "reproduce", "scenario", enabled=progress) as bar:
         bar.note(f"checking the FMUs in {fmu_dir} (built when missing or stale)")
         ensure_fmus(fmu_dir)
-        claim_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir])
+        claim_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir], writes=REPRODUCE_FILES)
         bar.note(f"running {len(tasks)} scenarios, {jobs} at a time")
         runs = _run_all(tasks, jobs, bar)
 

@@ -248,12 +248,17 @@ def fmu_records(fmus: dict) -> dict:
             for inst, path in fmus.items()}
 
 
+#: What ``run`` writes into its folder (and all its folder may hold besides its inputs).
+RUN_FILES = ("results.csv", "summary.json")
+
+
 def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = True,
                  overwrite: bool = False) -> dict:
     """Run a scenario; write ``results.csv`` and ``summary.json`` into ``out_dir``.
 
-    ``out_dir`` is claimed for ``run`` (:func:`~.outputs.claim_output`, with ``overwrite``)
-    once the scenario and its FMUs are checked. A run that fails part-way keeps the rows
+    ``out_dir`` is claimed for ``run`` (:func:`~.outputs.claim_output`, with ``overwrite``;
+    a folder of ``run`` holding other files than :data:`RUN_FILES` is refused too) once the
+    scenario and its FMUs are checked. A run that fails part-way keeps the rows
     recorded so far, and its summary says where and why it stopped; ``rows_recorded`` counts
     the rows in results.csv as written.
 
@@ -270,7 +275,8 @@ def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = T
     out_dir = Path(out_dir)
     csv_path = out_dir / "results.csv"
     execution = prepare(scenario, fmu_dir, csv_path, progress, in_memory=True)
-    claim_output(out_dir, "run", overwrite, inputs=[scenario.source, *execution.system.fmus.values()])
+    claim_output(out_dir, "run", overwrite, inputs=[scenario.source, *execution.system.fmus.values()],
+                 writes=RUN_FILES)
     for stale in (csv_path, out_dir / "summary.json"):  # never report an earlier run's rows
         stale.unlink(missing_ok=True)
     try:

@@ -27,7 +27,8 @@ from pathlib import Path
 from ...core.errors import CosimError
 from ..results import integral_squared_winch_error
 from ..runner import Run, run_in_memory
-from ..outputs import check_output, claim_output, folder_owner
+from ..outputs import (check_output, check_start_over, claim_output, folder_owner,
+                       start_over)
 from ..schema import Study, StudyError
 from .plan import FmuRef, Plan, Task, plan_study
 from .rows import FINAL, METRICS, SampleLog, SampleRow, read_rows
@@ -315,34 +316,44 @@ def engine_context(engine: "Engine | None", scheduler: str | None, workers: int 
 
 
 # --- the client side ---------------------------------------------------------------------------
-def _check_fingerprint(out_dir: Path, plan: Plan, study: Study) -> None:
+def _other_study(out_dir: Path, plan: Plan, study: Study) -> str | None:
+    """Why the samples.csv in ``out_dir`` is not this study's (None when it is, or there is
+    none), for the error; touches nothing."""
     meta_path = out_dir / "study.json"
     csv_path = out_dir / "samples.csv"
-    record = {"fingerprint": plan.fingerprint, "study_file": study.source, "name": study.name,
-              "seed": study.seed, "parts": plan.parts, "columns": plan.columns}
-    if csv_path.is_file():
-        if not meta_path.is_file():
-            raise StudyError(f"{csv_path} exists but {meta_path.name} does not: it was not written "
-                             "by 'cdpr-cosim study'; use another --out folder")
-        try:
-            old = json.loads(meta_path.read_text())
-        except ValueError as exc:
-            raise StudyError(f"{meta_path}: not valid JSON ({exc}); use another --out folder") from None
-        if old.get("fingerprint") != plan.fingerprint:
-            diff = []
-            op = old.get("parts", {})
-            if op.get("study") != plan.parts["study"]:
-                diff.append("the study definition (name, seed, [simulation] or [[vary]])")
-            for key, label in (("scenarios", "scenario file"), ("fmus", "FMUs of scenario")):
-                for name in set(op.get(key, {})) | set(plan.parts[key]):
-                    if op.get(key, {}).get(name) != plan.parts[key].get(name):
-                        diff.append(f"{label} '{name}'")
-            raise StudyError(f"{csv_path} belongs to another study (study '{old.get('name')}' "
-                             f"from {old.get('study_file')}, seed {old.get('seed')}); this one "
-                             f"differs in {', '.join(sorted(diff)) or 'its fingerprint'}; use "
-                             "another --out folder or delete that one")
-        return
-    meta_path.write_text(json.dumps(record, indent=2) + "\n")
+    if not csv_path.is_file():
+        return None
+    if not meta_path.is_file():
+        return (f"{csv_path} exists but {meta_path.name} does not: it was not written by "
+                "'cdpr-cosim study'")
+    try:
+        old = json.loads(meta_path.read_text())
+    except ValueError as exc:
+        return f"{meta_path}: not valid JSON ({exc})"
+    if old.get("fingerprint") == plan.fingerprint:
+        return None
+    diff = []
+    op = old.get("parts", {})
+    if op.get("study") != plan.parts["study"]:
+        diff.append("the study definition (name, seed, [simulation] or [[vary]])")
+    for key, label in (("scenarios", "scenario file"), ("fmus", "FMUs of scenario")):
+        for name in set(op.get(key, {})) | set(plan.parts[key]):
+            if op.get(key, {}).get(name) != plan.parts[key].get(name):
+                diff.append(f"{label} '{name}'")
+    return (f"{csv_path} belongs to another study (study '{old.get('name')}' from "
+            f"{old.get('study_file')}, seed {old.get('seed')}); this one differs in "
+            f"{', '.join(sorted(diff)) or 'its fingerprint'}")
+
+
+def _check_fingerprint(out_dir: Path, plan: Plan, study: Study) -> None:
+    """Refuse the samples of another study in ``out_dir``; write study.json when there are none."""
+    other = _other_study(out_dir, plan, study)
+    if other:
+        raise StudyError(f"{other}; use another --out folder, or --overwrite to start over")
+    if not (out_dir / "samples.csv").is_file():
+        record = {"fingerprint": plan.fingerprint, "study_file": study.source, "name": study.name,
+                  "seed": study.seed, "parts": plan.parts, "columns": plan.columns}
+        (out_dir / "study.json").write_text(json.dumps(record, indent=2) + "\n")
 
 
 class _Progress:
@@ -421,8 +432,9 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
         (written by the worker: ``DIR`` must be on a file system the workers share).
     overwrite : bool
         Claim ``out_dir`` even when it holds another command's results
-        (:func:`~..outputs.claim_output`); it is claimed once the study, the FMUs and the
-        cluster are checked.
+        (:func:`~..outputs.claim_output`), and start over (empty it:
+        :func:`~..outputs.start_over`) when it holds another study's samples; it is claimed
+        once the study, the FMUs and the cluster are checked.
 
     Returns
     -------
@@ -444,14 +456,22 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
     plan = plan_study(study, fmu_dir, results_dir=out_dir / "results" if keep_results else None)
     planned = time.perf_counter()
     csv_path = out_dir / "samples.csv"
-    check_output(out_dir, "study", overwrite, inputs=[study.source, *plan.files.values()])
+    inputs = [study.source, *plan.scenarios.values(), *plan.files.values()]  # --overwrite keeps them
+    check_output(out_dir, "study", overwrite, inputs=inputs)
     resumed = folder_owner(out_dir) == "study" and csv_path.is_file()
-    todo = _missing(plan, csv_path) if resumed else list(plan.tasks)
+    other = _other_study(out_dir, plan, study) if resumed else None
+    if other:  # refused at once, not once the cluster is up
+        if not overwrite:
+            _check_fingerprint(out_dir, plan, study)
+        check_start_over(out_dir, other, inputs)
+    todo = _missing(plan, csv_path) if resumed and not other else list(plan.tasks)
     context = engine_context(engine, scheduler, workers) if todo else contextlib.nullcontext()
     with context as open_engine:
         if open_engine is not None:
             open_engine.wait_for_workers()  # the cluster is there: now the folder
-        claim_output(out_dir, "study", overwrite, inputs=[study.source, *plan.files.values()])
+        claim_output(out_dir, "study", overwrite, inputs=inputs)
+        if other:  # --overwrite: the samples of another study go, with all the folder holds
+            start_over(out_dir, "study", other, inputs)
         _check_fingerprint(out_dir, plan, study)
         todo = _missing(plan, csv_path)
         sink = _Progress(csv_path, plan, len(todo), progress, study.name)

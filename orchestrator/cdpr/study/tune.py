@@ -511,7 +511,8 @@ def tune_scenario(scenario, out_dir, fmu_dir="fmus", scheduler=None, workers=Non
               "own_gains_inside_bounds": None, "complete": False}
     result["fingerprint"] = canonical_digest({k: result[k] for k in (
         "cost_name", "per_winch", "stop_time_s", "budget", "seed")} | {"plan": plan.fingerprint})
-    check_output(out_dir, "tune", overwrite, inputs=[scenario.source])
+    inputs = [scenario.source, *plan.files.values()]  # what --overwrite must not delete
+    check_output(out_dir, "tune", overwrite, inputs=inputs)
     kept = _kept_evaluations(out_dir, result["fingerprint"], overwrite)
     with tqdm(total=budget, desc=f"tune {scenario.name}", unit="run",
               disable=None if progress else True) as bar:
@@ -520,7 +521,7 @@ def tune_scenario(scenario, out_dir, fmu_dir="fmus", scheduler=None, workers=Non
         bar.reset(total=budget + (0 if tuner.x_own is not None else 1))  # + the own gains
         with engine_context(engine, scheduler, workers) as open_engine:
             open_engine.wait_for_workers()  # inputs and cluster checked: now the folder
-            claim_output(out_dir, "tune", overwrite, inputs=[scenario.source])
+            claim_output(out_dir, "tune", overwrite, inputs=inputs)
             try:
                 best = tuner.run(open_engine, budget, seed)
             except KeyboardInterrupt:
