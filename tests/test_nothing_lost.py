@@ -301,6 +301,15 @@ def test_reproduce_into_its_own_folder_holding_other_files_is_refused(tmp_path):
     assert f"'cdpr-cosim reproduce' did not write ({named})" in proc.stderr
     assert not (tmp_path / "fmus").exists()
     assert entries(out) == sorted([".cdpr-cosim.json", "rigid", "table.md", *FOREIGN])
+    # a strategy's run folder holding another file is refused as well, before the build
+    for name in FOREIGN:
+        (out / name).rmdir() if name == "plots" else (out / name).unlink()
+    (out / "rigid" / ".cdpr-cosim.json").write_text('{"command": "run"}\n')
+    (out / "rigid" / "notes.txt").write_text("mine")
+    proc = cosim("reproduce", "--out", out, "--fmus", tmp_path / "fmus", "--quiet", timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert f"--out {out / 'rigid'}: holds files that 'cdpr-cosim run' did not write (notes.txt)" in proc.stderr
+    assert not (tmp_path / "fmus").exists()
 
 
 def test_tune_overwrite_never_deletes_the_fmus_it_reads(tmp_path, fmu_dir):
