@@ -199,3 +199,53 @@ def test_two_builds_of_the_plant_in_one_process_each_run_their_own_code(paths, t
     original, doubled = seen["together"]
     assert doubled == pytest.approx(2.0 * original, rel=1e-15), seen
     assert seen["apart"] == [doubled, original], seen
+
+
+#: Thread A instantiates and frees an FMU over and over (its finder goes on sys.meta_path and
+#: off again); thread B meanwhile imports modules of a folder on sys.path, each one anew.
+_IMPORTS_BESIDE_AN_FMU = """
+import importlib, json, os, sys, tempfile, threading, time
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+sys.setswitchinterval(1e-6)  # switch threads as often as possible
+folder = tempfile.mkdtemp()
+for k in range(200):
+    with open(os.path.join(folder, f"beside{k}.py"), "w") as f:
+        f.write("x = 1\\n")
+sys.path.insert(0, folder)
+unzip = extract(sys.argv[1])
+md = read_model_description(unzip)
+stop = time.time() + float(sys.argv[2])
+missed, done = [], [0]
+def fmus():
+    while time.time() < stop:
+        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="a")
+        s.instantiate()
+        s.freeInstance()
+def imports():
+    while time.time() < stop:
+        name = f"beside{done[0] % 200}"
+        sys.modules.pop(name, None)
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            missed.append(str(exc))
+        done[0] += 1
+threads = [threading.Thread(target=fmus), threading.Thread(target=imports)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(json.dumps({"imports": done[0], "missed": missed}))
+"""
+
+
+def test_another_threads_imports_never_miss_while_fmus_come_and_go(paths, tmp_path):
+    """The finder goes on and off sys.meta_path by a new list each time, never by changing the
+    list in place: an import on another thread iterates the list it started with, and an
+    insertion or removal under that iteration made it skip the path finder (8 of 40 000
+    imports of plain modules failed in 20 s with the finder inserted and removed in place)."""
+    proc = subprocess.run([sys.executable, "-c", _IMPORTS_BESIDE_AN_FMU, paths["CdprPid"], "10"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(proc.stdout.splitlines()[-1])
+    assert result["imports"] > 5000 and result["missed"] == [], result["missed"][:3]

@@ -148,7 +148,7 @@ static const char HELPERS[] =
     "def forget_folders(package):\n"
     "    'Drop the path-cache entries of the package folders and of those below them.'\n"
     "    for folder in list(getattr(package, '__path__', ())):\n"
-    "        for key in [k for k in sys.path_importer_cache if isinstance(k, str)\n"
+    "        for key in [k for k in list(sys.path_importer_cache) if isinstance(k, str)\n"
     "                    and (k == folder or k.startswith(folder + '/'))]:\n"
     "            sys.path_importer_cache.pop(key, None)\n";
 
@@ -226,20 +226,29 @@ static void purge_package(const char *top, PyObject *package) {
 /* Whether another instance is importing the package ``top`` now (its finder is on
  * sys.meta_path): that instance counts itself once its import is done, so the package stays. */
 static int pending_import(const char *top) {
-    PyObject *meta_path = py.PySys_GetObject("meta_path"); /* borrowed */
-    Py_ssize_t n = meta_path ? py.PyList_Size(meta_path) : 0;
     int pending = 0;
-    for (Py_ssize_t i = 0; !pending && i < n; ++i) {
-        PyObject *finder = py.PyList_GetItem(meta_path, i); /* borrowed */
-        if (finder) py.Py_IncRef(finder);
-        PyObject *name = finder ? py.PyObject_GetAttrString(finder, "pyfmu_package") : NULL;
-        const char *text = name ? py.PyUnicode_AsUTF8AndSize(name, NULL) : NULL;
-        pending = text && strcmp(text, top) == 0;
-        if (name) py.Py_DecRef(name);
-        if (finder) py.Py_DecRef(finder);
-        py.PyErr_Clear();
-        n = py.PyList_Size(meta_path); /* a lookup may have run Python code */
-    }
+    PyObject *meta_path = NULL;
+    /* Scan the list sys.meta_path holds, again while another thread put a new one there during
+     * a lookup (a lookup may run Python code): the last scan ends with sys.meta_path still the
+     * list it read, and from there only C runs. The list is held while it is read. */
+    do {
+        if (meta_path) py.Py_DecRef(meta_path);
+        meta_path = py.PySys_GetObject("meta_path"); /* borrowed, then held */
+        if (!meta_path) break;
+        py.Py_IncRef(meta_path);
+        Py_ssize_t n = py.PyList_Size(meta_path);
+        for (Py_ssize_t i = 0; !pending && i < n; ++i) {
+            PyObject *finder = py.PyList_GetItem(meta_path, i); /* borrowed */
+            if (finder) py.Py_IncRef(finder);
+            PyObject *name = finder ? py.PyObject_GetAttrString(finder, "pyfmu_package") : NULL;
+            const char *text = name ? py.PyUnicode_AsUTF8AndSize(name, NULL) : NULL;
+            pending = text && strcmp(text, top) == 0;
+            if (name) py.Py_DecRef(name);
+            if (finder) py.Py_DecRef(finder);
+            py.PyErr_Clear();
+        }
+    } while (!pending && py.PySys_GetObject("meta_path") != meta_path);
+    if (meta_path) py.Py_DecRef(meta_path);
     return pending;
 }
 
@@ -253,14 +262,39 @@ static void purge_if_unused(const char *top, PyObject *package) {
         purge_package(top, package);
 }
 
-/* Remove ``item`` (by identity) from ``list``. */
-static void remove_item(PyObject *list, PyObject *item) {
-    Py_ssize_t n = list ? py.PyList_Size(list) : 0;
+/* Put a new list in sys.meta_path: ``add`` first (unless NULL), then the current finders but
+ * ``drop`` (by identity; NULL: none). The list is replaced, never changed in place: another
+ * thread's import iterates the list it took from sys.meta_path when it started (importlib's
+ * _find_spec binds it first), and an insertion or removal in that list, by this thread while
+ * that import had released the GIL, would shift its elements under the iteration and make it
+ * skip a finder (seen: the path finder skipped, a submodule of another FMU "not found").
+ * Only C runs between reading sys.meta_path and setting the new list. Returns 0 on failure. */
+static int replace_meta_path(PyObject *add, PyObject *drop) {
+    PyObject *old = py.PySys_GetObject("meta_path"); /* borrowed */
+    Py_ssize_t n = old ? py.PyList_Size(old) : -1;
+    if (n < 0) {
+        py.PyErr_Clear();
+        return 0;
+    }
+    Py_ssize_t kept = 0;
     for (Py_ssize_t i = 0; i < n; ++i)
-        if (py.PyList_GetItem(list, i) == item) {
-            py.PyList_SetSlice(list, i, i + 1, NULL);
-            return;
-        }
+        if (py.PyList_GetItem(old, i) != drop) ++kept;
+    PyObject *list = py.PyList_New(kept + (add != NULL));
+    if (!list) return 0;
+    Py_ssize_t k = 0;
+    if (add) {
+        py.Py_IncRef(add);
+        py.PyList_SetItem(list, k++, add); /* steals the reference */
+    }
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        PyObject *item = py.PyList_GetItem(old, i); /* borrowed */
+        if (item == drop) continue;
+        py.Py_IncRef(item);
+        py.PyList_SetItem(list, k++, item);
+    }
+    int ok = py.PySys_SetObject("meta_path", list) == 0;
+    py.Py_DecRef(list);
+    return ok;
 }
 
 /* Import ``module`` of the package named by its first component, from s->resources alone, and
@@ -274,8 +308,7 @@ static PyObject *import_slave_module(Slave *s, const char *module) {
     PyObject *args = tuple_of(2, items);
     PyObject *finder = make && args ? py.PyObject_Call(make, args, NULL) : NULL;
     if (args) py.Py_DecRef(args);
-    PyObject *meta_path = py.PySys_GetObject("meta_path"); /* borrowed */
-    if (!finder || !meta_path || py.PyList_Insert(meta_path, 0, finder) != 0) {
+    if (!finder || !replace_meta_path(finder, NULL)) {
         if (finder) py.Py_DecRef(finder);
         return NULL;
     }
@@ -290,7 +323,7 @@ static PyObject *import_slave_module(Slave *s, const char *module) {
         PyObject *modules = py.PySys_GetObject("modules");
         package = modules ? py.PyDict_GetItemString(modules, s->package_name) : NULL;
     }
-    remove_item(meta_path, finder);
+    replace_meta_path(NULL, finder);
     py.Py_DecRef(finder);
     if (package) {
         set_package_count(package, package_count(package) + 1);
