@@ -259,7 +259,7 @@ def test_calibrate_checks_its_output_folder_before_the_experiment(tmp_path, fmu_
                "--poses", str(poses), "--overwrite"])
     lines = _errors(capsys)
     assert rc == 2 and lines == [f"error: --out {out}: holds files that 'cdpr-cosim calibrate' "
-                                 f"did not write (notes.txt, poses.toml); --overwrite would "
+                                 f"did not write (notes.txt); --overwrite would "
                                  f"delete '{poses}', which this command reads"], lines
     assert poses.exists()
     plant = out / "MyPlant.fmu"
@@ -290,3 +290,19 @@ def test_an_internal_error_has_an_exit_status_of_its_own(tmp_path, capsys, monke
     rc = main(["run", str(RIGID), "--out", str(tmp_path / "out")])
     assert rc == 3 and _errors(capsys) == [
         "error: internal error: ZeroDivisionError: a bug (rerun with --traceback)"]
+
+
+def test_calibrate_refuses_its_own_folder_holding_other_files(tmp_path, fmu_dir, capsys,
+                                                             monkeypatch):
+    """As run: a folder of calibrate's is used again only when it holds nothing but its files
+    (calibration.toml, report.md, residuals.png); refused before the experiment."""
+    from orchestrator.cdpr.outputs import claim_output
+    _no_experiment(monkeypatch)
+    out = claim_output(tmp_path / "out", "calibrate")
+    for name in ("calibration.toml", "report.md", "residuals.png"):
+        (out / name).write_text("old\n")
+    (out / "notes.txt").write_text("mine\n")
+    rc = main(["calibrate", str(RIGID), "--out", str(out), "--fmus", str(fmu_dir)])
+    assert rc == 2 and _errors(capsys) == [
+        f"error: --out {out}: holds files that 'cdpr-cosim calibrate' did not write (notes.txt); "
+        "use another --out folder, or add --overwrite to empty it first"]

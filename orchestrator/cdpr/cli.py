@@ -74,6 +74,7 @@ def _calibrate(args) -> int:
     from .calibration import calibrate, design_problems
     from .calibration.experiment import experiment_setup
     from .calibration.output import write_calibration
+    from .calibration.output import CALIBRATION_FILES
     from .outputs import OutputFolderError, check_output
     from .runner import resolve
     from .schema import (CalibrationSettings, Problems, ScenarioError, Table, load_poses,
@@ -102,7 +103,8 @@ def _calibrate(args) -> int:
         problems.extend(design_problems(scenario, settings, setup, args.poses))
     inputs = [args.scenario, *fmus.values(), args.poses]  # what --overwrite must not delete
     try:
-        check_output(args.out, "calibrate", args.overwrite, inputs=inputs)
+        check_output(args.out, "calibrate", args.overwrite, inputs=inputs,
+                     writes=CALIBRATION_FILES)
     except OutputFolderError as exc:
         problems.extend([str(exc)])
     problems.raise_if_any()

@@ -95,6 +95,11 @@ def _plot(cal: Calibration, path: Path) -> None:
     plt.close(fig)
 
 
+#: What calibrate writes in its folder (a folder of calibrate's holding anything else is refused
+#: unless --overwrite); ``.calibration-*`` is the folder it writes in before the files move.
+CALIBRATION_FILES = ("calibration.toml", "report.md", "residuals.png", ".calibration-*")
+
+
 def write_calibration(cal: Calibration, out_dir, source: str, overwrite: bool = False,
                       inputs=()) -> dict:
     """Write calibration.toml, report.md and residuals.png into ``out_dir``, all or none.
@@ -108,7 +113,8 @@ def write_calibration(cal: Calibration, out_dir, source: str, overwrite: bool = 
         File name -> path written.
     """
     out_dir = Path(out_dir)
-    claim_output(out_dir, "calibrate", overwrite, inputs=[source, *inputs])
+    claim_output(out_dir, "calibrate", overwrite, inputs=[source, *inputs],
+                 writes=CALIBRATION_FILES)
     tmp = Path(tempfile.mkdtemp(prefix=".calibration-", dir=out_dir))
     try:
         (tmp / "calibration.toml").write_text(_toml(cal, source))
