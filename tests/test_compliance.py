@@ -433,7 +433,9 @@ def test_binary_missing_for_the_named_model_identifier(fmu_dir, tmp_path):
     bad = edited(src, tmp_path / "renamed.fmu", drop={"binaries/linux64/CdprPid.so"},
                  add={"binaries/linux64/Other.so": lib})
     assert [(f.severity, f.rule) for f in check_fmu(bad)] == [("error", "fmi2.binary-present")]
-    none = edited(src, tmp_path / "nobinary.fmu", drop={"binaries/linux64/CdprPid.so"})
+    with zipfile.ZipFile(src) as z:  # linux64, and win64 where mingw-w64 built one
+        binaries = {n for n in z.namelist() if n.startswith("binaries/")}
+    none = edited(src, tmp_path / "nobinary.fmu", drop=binaries)
     assert [(f.severity, f.rule) for f in check_fmu(none)] == [("error", "fmi2.binary-present")]
 
 
