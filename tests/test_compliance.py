@@ -42,10 +42,10 @@ def rules(findings, severity=None):
 def edited(src: Path, dest: Path, edit=None, drop=(), add=None) -> Path:
     """Copy of the FMU ``src`` with its modelDescription.xml passed through ``edit`` (a
     str -> str function that must change it), members ``drop`` left out and ``add``
-    (name -> bytes) added."""
+    (name -> bytes) added, in place of a member of the same name."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
-            if item.filename in drop:
+            if item.filename in drop or item.filename in (add or {}):
                 continue
             data = zin.read(item)
             if item.filename == "modelDescription.xml" and edit is not None:
