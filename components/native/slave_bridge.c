@@ -149,7 +149,7 @@ static const char HELPERS[] =
     "    'Drop the path-cache entries of the package folders and of those below them.'\n"
     "    for folder in list(getattr(package, '__path__', ())):\n"
     "        for key in [k for k in list(sys.path_importer_cache) if isinstance(k, str)\n"
-    "                    and (k == folder or k.startswith(folder + '/'))]:\n"
+    "                    and (k == folder or k.startswith((folder + '/', folder + '\\\\')))]:\n"
     "            sys.path_importer_cache.pop(key, None)\n";
 
 static PyObject *helpers; /* the namespace of HELPERS, made once per binary (under the GIL) */
