@@ -104,6 +104,30 @@ def threaded_instances(fmus: dict[str, Path], workdir: Path, windows: bool = Fal
     return out
 
 
+def state_host_args(fmu: Path, workdir: Path, starts: dict[str, float], outputs: list[str],
+                    windows: bool = False) -> list[str]:
+    """The arguments of tests/c_host/state_host.c for ``fmu``, unzipped into ``workdir``:
+    LIBRARY RESOURCE_URI GUID, then the start values ``starts`` (variable name -> value) and the
+    Real ``outputs`` to print, by name (``windows``: for its Windows build under wine)."""
+    from fmpy import extract, read_model_description
+    md = read_model_description(str(fmu))
+    variables = {v.name: v for v in md.modelVariables}
+    unzipped = Path(extract(str(fmu), unzipdir=str(workdir / fmu.stem)))
+    library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    uri = (unzipped / "resources").as_uri()
+    if windows:
+        library = unzipped / "binaries" / "win64" / f"{md.coSimulation.modelIdentifier}.dll"
+        library, uri = wine_path(library), wine_uri(unzipped / "resources")
+    kinds = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"}
+    args = [str(library), uri, md.guid]
+    for name, value in starts.items():
+        v = variables[name]
+        text = repr(float(value)) if v.type == "Real" else str(int(value))
+        args.append(f"{kinds[v.type]}:{v.valueReference}={text}")
+    args += [f"o:{variables[name].valueReference}" for name in outputs]
+    return args
+
+
 # --- Windows hosts under wine -----------------------------------------------------------------------
 WINDOWS_CC = "x86_64-w64-mingw32-gcc"
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from c_hosts import (BARE_ENV, c_master_system, compile_c_host, compile_windows_c_host,
-                     make_wine, threaded_instances, wine_missing, wine_path)
+                     make_wine, state_host_args, threaded_instances, wine_missing, wine_path)
 from components import build
 from orchestrator.cdpr.export import resolve
 from orchestrator.cdpr.reproduce import paper_scenario_dir
@@ -35,13 +35,16 @@ def wine(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def hosts(tmp_path_factory):
-    """The Windows builds of tests/c_host/master.c and threaded_host.c, and the Linux master."""
+    """The Windows builds of tests/c_host/master.c, threaded_host.c and state_host.c, and the
+    Linux builds of the master and the state host."""
     out = tmp_path_factory.mktemp("windows_hosts")
     linux = compile_c_host("master", out)
     if linux is None:
         pytest.skip("no C compiler on this machine")
     return {"master": compile_windows_c_host("master", out),
-            "threaded_host": compile_windows_c_host("threaded_host", out), "linux": linux}
+            "threaded_host": compile_windows_c_host("threaded_host", out), "linux": linux,
+            "state_host": compile_windows_c_host("state_host", out),
+            "linux_state_host": compile_c_host("state_host", out)}
 
 
 @pytest.fixture(scope="module")
@@ -181,3 +184,75 @@ def test_embedded_fmus_in_the_threaded_windows_host(wine, hosts, windows_embedde
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert proc.stdout == runs[0].stdout
     assert len(runs[0].stdout.splitlines()) == 4
+
+
+#: The FMUs of the state round trip: start values (name -> value) and the outputs printed. The
+#: reference runs its elasto-dynamic closed-loop predictor (model 2: an internal copy of the plant
+#: and of the PID); the plant, pulled off its rest by zeta[1], has noisy sensors whose sample
+#: counter is part of the state.
+STATE_CASES = {
+    "CdprReference": ({"model": 2}, ["x_model[1]", "x_model[2]", "x_model[3]", "tau_rg[1]",
+                                     "tau_rg[2]", "tau_rg[3]"]),
+    "CdprPlant": ({"zeta[1]": 7.5, "q_noise": 1e-4, "noise_seed": 7},
+                  ["x[1]", "x[2]", "x[3]", "q[1]", "q[2]", "q[3]"]),
+}
+STATE_N, STATE_M = 200, 100  # steps of H before the state is saved, and after it is restored
+
+
+def state_round_trip(run_host, fmu, workdir, windows, load=None):
+    """tests/c_host/state_host.c on ``fmu``: the outputs of the restored run's M steps and of
+    the uninterrupted run's N + M steps (arrays of t and the outputs), and the state file."""
+    workdir.mkdir()
+    starts, outputs = STATE_CASES[fmu.stem]
+    state_file = workdir / "fmu.state"
+    args = state_host_args(fmu, workdir, starts, outputs, windows)
+    path = wine_path if windows else str
+    argv = [*args[:3], repr(H), str(STATE_N), str(STATE_M), path(state_file), *args[3:]]
+    if load is not None:
+        argv.append(f"load:{path(load)}")
+    proc = run_host(argv, workdir)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = [line.split() for line in proc.stdout.splitlines()]
+    assert [line[0] for line in lines] == (["state_bytes"] + ["restored"] * STATE_M
+                                           + ["uninterrupted"] * (STATE_N + STATE_M)), proc.stdout
+    table = {kind: np.array([[float(v) for v in line[1:]] for line in lines if line[0] == kind])
+             for kind in ("restored", "uninterrupted")}
+    return table["restored"], table["uninterrupted"], state_file
+
+
+def test_the_fmu_state_round_trip_in_a_windows_host(wine, hosts, windows_embedded, tmp_path):
+    """Save the state after N steps, free the instance, restore the bytes into a fresh one
+    (nothing else set) and step M more: bit for bit the uninterrupted N + M steps, in the
+    Windows host under wine as in the Linux one, for the reference's predictor and the plant;
+    the two platforms agree to 1e-12, and each restores the state the other wrote."""
+    def linux_host(argv, cwd):
+        return subprocess.run([str(hosts["linux_state_host"]), *argv], env=BARE_ENV, cwd=cwd,
+                              capture_output=True, text=True, timeout=300)
+
+    def windows_host(argv, cwd):
+        return wine.run([str(hosts["state_host"]), *argv], cwd)
+
+    for name in STATE_CASES:
+        fmu = windows_embedded / f"{name}.fmu"
+        runs = {}
+        for platform, host in (("linux", linux_host), ("windows", windows_host)):
+            restored, uninterrupted, state = state_round_trip(
+                host, fmu, tmp_path / f"{name}_{platform}", platform == "windows")
+            assert restored.shape == (STATE_M, 7) and uninterrupted.shape == (STATE_N + STATE_M, 7)
+            assert np.array_equal(restored, uninterrupted[STATE_N:]), (name, platform)
+            # the state moved: what was restored is no rerun of the start
+            assert not np.allclose(uninterrupted[STATE_N, 1:], uninterrupted[0, 1:],
+                                   rtol=0, atol=1e-9), (name, uninterrupted[[0, STATE_N]])
+            runs[platform] = uninterrupted, state
+        assert np.max(np.abs(runs["windows"][0] - runs["linux"][0])) <= TOL, name
+        exact = np.array_equal(runs["windows"][0], runs["linux"][0])
+        print(f"\n{name}: {runs['linux'][1].stat().st_size} bytes of state; Windows outputs "
+              f"{'bit-identical to' if exact else 'within 1e-12 of'} Linux's (largest difference "
+              f"{np.max(np.abs(runs['windows'][0] - runs['linux'][0])):.3g})")
+        # the state one platform wrote, restored by the other
+        for platform, host, other in (("linux", linux_host, "windows"),
+                                      ("windows", windows_host, "linux")):
+            restored, uninterrupted, _ = state_round_trip(
+                host, fmu, tmp_path / f"{name}_{platform}_from_{other}", platform == "windows",
+                load=runs[other][1])
+            assert np.max(np.abs(restored - uninterrupted[STATE_N:])) <= TOL, (name, platform)
