@@ -148,6 +148,8 @@ def test_the_statics_command_prints_json_and_fails_where_no_tension_holds(capsys
     assert "feasible: no" in out and "tension margin: -" in out
     assert main(["statics", "paper4", "--pose", "1,x,0"]) == 2
     assert "--pose 1,x,0: expected X,Y,Z" in capsys.readouterr().err
+    assert main(["statics", "paper4", "--pose", "2,2,3.5"]) == 2  # at an exit point: bad input
+    assert "coincides with exit point b_4" in capsys.readouterr().err
 
 
 def test_the_workspace_command_writes_its_files(tmp_path, capsys):

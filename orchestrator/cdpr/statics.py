@@ -18,6 +18,12 @@ from ..core.errors import CosimError
 from .robot_file import RobotDescription
 
 
+class StaticsInputError(CosimError):
+    """A robot or pose that statics and workspace cannot take (bad input: exit status 2)."""
+
+    exit_status = 2
+
+
 class PayloadResponse(NamedTuple):
     """The platform's move when ``payload`` is added, its cables set for the platform alone.
 
@@ -98,19 +104,21 @@ def statics_at(robot: RobotDescription, pose, payload: float = 0.0,
 
     Raises
     ------
+    StaticsInputError
+        If the robot is not a point-mass one, or the pose is at an exit point.
     CosimError
-        If the pose is not below the exit points' reach (at an exit point), or the tensions
-        that hold the platform alone are infeasible (then no cable setting exists to load).
+        If the tensions that hold the platform alone are infeasible (then no cable setting
+        exists to add the payload to).
     """
     if robot.model != "point":
-        raise CosimError(f"{robot.file}: model = \"{robot.model}\": statics handles point-mass "
-                         "platforms only so far")
+        raise StaticsInputError(f"{robot.file}: model = \"{robot.model}\": statics handles "
+                                "point-mass platforms only so far")
     pose = tuple(float(v) for v in pose)
     t_min, t_max = _bounds(robot)
     try:
         w_matrix = tension.structure_matrix(robot.exit_points, pose)
     except GeometryError as exc:
-        raise CosimError(f"{robot.file}: pose {list(pose)} m: {exc}") from None
+        raise StaticsInputError(f"{robot.file}: pose {list(pose)} m: {exc}") from None
     total = robot.mass + payload
     wrench = [-f for f in gravity_load(robot, total)]
     solution = tension.distribute_tensions(method, w_matrix, wrench, t_min, t_max)

@@ -19,9 +19,8 @@ import numpy as np
 from components.physics import tension
 from components.physics.geometry import GeometryError
 
-from ..core.errors import CosimError
 from .robot_file import RobotDescription
-from .statics import gravity_load
+from .statics import StaticsInputError, gravity_load
 
 #: The methods a workspace can be judged by: the margin LP (the definition) and the closed forms.
 METHODS = ("lp", *(m for m in tension.DISTRIBUTION_METHODS if m != "qp"))
@@ -102,8 +101,8 @@ def evaluate(robot: RobotDescription, axes, payload: float = 0.0, methods=METHOD
     the platform carrying ``payload`` [kg] at rest; ``progress`` (a TaskProgress, or None) is
     told of each x plane done."""
     if robot.model != "point":
-        raise CosimError(f"{robot.file}: model = \"{robot.model}\": the workspace handles "
-                         "point-mass platforms only so far")
+        raise StaticsInputError(f"{robot.file}: model = \"{robot.model}\": the workspace "
+                                "handles point-mass platforms only so far")
     t_min, t_max = [c.t_min for c in robot.cables], [c.t_max for c in robot.cables]
     wrench = [-f for f in gravity_load(robot, robot.mass + payload)]
     xs, ys, zs = (a.values() for a in axes)
