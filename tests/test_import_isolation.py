@@ -215,16 +215,16 @@ for k in range(200):
 sys.path.insert(0, folder)
 unzip = extract(sys.argv[1])
 md = read_model_description(unzip)
-stop = time.time() + float(sys.argv[2])
+wanted, finished = int(sys.argv[2]), threading.Event()
 missed, done = [], [0]
 def fmus():
-    while time.time() < stop:
+    while not finished.is_set():
         s = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName="a")
         s.instantiate()
         s.freeInstance()
 def imports():
-    while time.time() < stop:
+    while done[0] < wanted:
         name = f"beside{done[0] % 200}"
         sys.modules.pop(name, None)
         try:
@@ -232,6 +232,7 @@ def imports():
         except ModuleNotFoundError as exc:
             missed.append(str(exc))
         done[0] += 1
+    finished.set()
 threads = [threading.Thread(target=fmus), threading.Thread(target=imports)]
 for t in threads: t.start()
 for t in threads: t.join()
@@ -242,10 +243,42 @@ print(json.dumps({"imports": done[0], "missed": missed}))
 def test_another_threads_imports_never_miss_while_fmus_come_and_go(paths, tmp_path):
     """The finder goes on and off sys.meta_path by a new list each time, never by changing the
     list in place: an import on another thread iterates the list it started with, and an
-    insertion or removal under that iteration made it skip the path finder (8 of 40 000
-    imports of plain modules failed in 20 s with the finder inserted and removed in place)."""
-    proc = subprocess.run([sys.executable, "-c", _IMPORTS_BESIDE_AN_FMU, paths["CdprPid"], "10"],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    insertion or removal under that iteration made it skip the path finder (8 of 40 464
+    imports of plain modules failed with the finder inserted and removed in place; 40 000 here,
+    none may fail)."""
+    proc = subprocess.run([sys.executable, "-c", _IMPORTS_BESIDE_AN_FMU, paths["CdprPid"],
+                           "40000"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(proc.stdout.splitlines()[-1])
-    assert result["imports"] > 5000 and result["missed"] == [], result["missed"][:3]
+    assert result["imports"] == 40000 and result["missed"] == [], result["missed"][:3]
+
+
+_CYCLES_AND_COUNT = """
+import gc, json, sys, types
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+unzip = extract(sys.argv[1])
+md = read_model_description(unzip)
+def alive():
+    gc.collect()
+    return sum(1 for o in gc.get_objects()
+               if isinstance(o, types.ModuleType) and o.__name__.startswith("_cdpr_"))
+counts = []
+for cycle in range(int(sys.argv[2])):
+    s = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="a")
+    s.instantiate()
+    s.freeInstance()
+    counts.append(alive())
+print(json.dumps(counts))
+"""
+
+
+def test_a_freed_package_is_released_not_only_forgotten(paths, tmp_path):
+    """After each instantiate/free cycle no module object of the FMU's package is alive (not
+    merely out of sys.modules): a package left referenced grew a study worker by 0.5 MB a cycle
+    (18 module objects a cycle of CdprPlant before the fix)."""
+    proc = subprocess.run([sys.executable, "-c", _CYCLES_AND_COUNT, paths["CdprPlant"], "5"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout.splitlines()[-1]) == [0] * 5

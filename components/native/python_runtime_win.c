@@ -295,7 +295,11 @@ static int from_registry(Candidate *c, Notes *notes) {
 static int from_path(Candidate *c, Notes *notes) {
     static wchar_t path[32768];
     DWORD n = GetEnvironmentVariableW(L"PATH", path, sizeof path / sizeof *path);
-    if (n == 0 || n >= sizeof path / sizeof *path) {
+    if (n >= sizeof path / sizeof *path) {
+        note(notes, "  PATH: longer than 32767 characters, not searched\n");
+        return 0;
+    }
+    if (n == 0) {
         note(notes, "  PATH: not set\n");
         return 0;
     }
@@ -398,7 +402,14 @@ static int try_candidate(const Candidate *c, Notes *notes) {
         note(notes, "  %s: cannot load %s: %s\n", c->origin, u8(c->dll), last_error());
         return 0;
     }
-    if (!resolve(handle, why, sizeof why) || !initialize(handle, c, why, sizeof why)) {
+    if (!resolve(handle, why, sizeof why)) {
+        /* Nothing of it ran: unloaded, so that a later front end does not take it for a
+         * Python the host loaded (use_present finds python3X.dll by name). */
+        FreeLibrary(handle);
+        note(notes, "  %s: %s: %s\n", c->origin, u8(c->dll), why);
+        return 0;
+    }
+    if (!initialize(handle, c, why, sizeof why)) {
         note(notes, "  %s: %s: %s\n", c->origin, u8(c->dll), why);
         return 0;
     }

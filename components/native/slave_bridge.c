@@ -214,8 +214,10 @@ static void purge_package(const char *top, PyObject *package) {
     if (forget) {
         py.Py_IncRef(package);
         PyObject *items[] = {package};
-        PyObject *done = py.PyObject_Call(forget, tuple_of(1, items), NULL);
+        PyObject *args = tuple_of(1, items); /* holds the package: released below */
+        PyObject *done = args ? py.PyObject_Call(forget, args, NULL) : NULL;
         if (done) py.Py_DecRef(done);
+        if (args) py.Py_DecRef(args);
     }
     py.PyErr_Clear();
     for (size_t i = 0; i < n_held; ++i) py.Py_DecRef(held[i]);
@@ -310,6 +312,12 @@ static PyObject *import_slave_module(Slave *s, const char *module) {
     if (args) py.Py_DecRef(args);
     if (!finder || !replace_meta_path(finder, NULL)) {
         if (finder) py.Py_DecRef(finder);
+        if (!py.PyErr_Occurred()) { /* say what failed: the caller reports no exception */
+            char message[512];
+            snprintf(message, sizeof message, "%s: could not put the FMU's finder on "
+                     "sys.meta_path (is sys.meta_path a list?)", s->instance_name);
+            emit(s, BRIDGE_ERROR, "logStatusError", message);
+        }
         return NULL;
     }
     PyObject *imported = NULL, *package = NULL;
