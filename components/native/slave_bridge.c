@@ -313,7 +313,7 @@ static PyObject *import_slave_module(Slave *s, const char *module) {
     if (!finder || !replace_meta_path(finder, NULL)) {
         if (finder) py.Py_DecRef(finder);
         if (!py.PyErr_Occurred()) { /* say what failed: the caller reports no exception */
-            char message[512];
+            char message[sizeof s->instance_name + 128];
             snprintf(message, sizeof message, "%s: could not put the FMU's finder on "
                      "sys.meta_path (is sys.meta_path a list?)", s->instance_name);
             emit(s, BRIDGE_ERROR, "logStatusError", message);
