@@ -18,11 +18,12 @@ import json
 import logging
 import os
 import socket
-import stat
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from components.build import PrivateCacheError, check_private, private_cache
 
 from ...core.errors import CosimError
 from ..results import integral_squared_winch_error
@@ -53,46 +54,31 @@ class ClusterError(CosimError):
 def fmu_cache_dir() -> Path:
     """This user's private cache of FMUs by content hash, created when missing.
 
-    ``$XDG_CACHE_HOME/cdpr-cosim/fmus`` (``~/.cache/cdpr-cosim/fmus`` by default); where the
-    home folder cannot be written, ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folder is created
-    with mode 0700; one that exists is used only when it is a real folder (not a link) owned by
-    this user that no one else may enter.
+    ``$XDG_CACHE_HOME/cdpr-cosim/fmus`` (``~/.cache/cdpr-cosim/fmus`` by default,
+    :func:`components.build.private_cache`); where the home folder cannot be written,
+    ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folders are created with mode 0700; one that exists
+    is used only when it is a real folder (not a link) owned by this user that no one else may
+    enter.
 
     Raises
     ------
     CosimError
-        If the folder is not private, naming its owner and mode.
+        If a folder is not private, naming it, its owner and mode.
     """
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    folder = Path(base) / "cdpr-cosim" / "fmus"
     try:
-        folder.parent.mkdir(parents=True, exist_ok=True)
-    except OSError:  # no writable home (a service account): the temporary folder
-        uid = os.getuid() if hasattr(os, "getuid") else "user"
-        folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
-    try:
-        folder.mkdir(mode=0o700)
-    except FileExistsError:
-        pass
-    _check_private(folder)
-    return folder
-
-
-def _check_private(folder: Path) -> None:
-    info = os.lstat(folder)
-    if os.name == "nt":  # no POSIX owner and mode to check
-        return
-    problems = []
-    if not stat.S_ISDIR(info.st_mode):
-        problems.append("it is not a folder (a symbolic link or a file)")
-    if info.st_uid != os.getuid():
-        problems.append(f"it is owned by uid {info.st_uid}, not by you (uid {os.getuid()})")
-    if stat.S_IMODE(info.st_mode) & 0o077:
-        problems.append(f"mode {stat.S_IMODE(info.st_mode):o} lets others in")
-    if problems:
-        raise CosimError(f"FMU cache folder '{folder}' is not private: {'; '.join(problems)}; "
-                         "it must be a folder of yours with mode 700: remove it, or set "
-                         "XDG_CACHE_HOME to a folder of your own")
+        try:
+            return private_cache("fmus")
+        except OSError:  # no writable home (a service account): the temporary folder
+            uid = os.getuid() if hasattr(os, "getuid") else "user"
+            folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
+            try:
+                folder.mkdir(mode=0o700)
+            except FileExistsError:
+                pass
+            check_private(folder)
+            return folder
+    except PrivateCacheError as err:
+        raise CosimError(f"FMU {err}") from None
 
 
 def _read_checked(path: Path, digest: str) -> bool:
