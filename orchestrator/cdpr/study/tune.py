@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -406,7 +407,10 @@ class Tuner:
         self.result.update(evaluations=self.evaluations, n_evaluations=len(self.evaluations),
                            n_failed=sum(e["cost"] is None for e in self.evaluations),
                            wall_time_s=time.perf_counter() - self.started, complete=final)
-        self.out_path.write_text(json.dumps(self.result, indent=2) + "\n")
+        # a temporary file beside it, then renamed: a kill mid-write leaves the last whole one
+        tmp = self.out_path.with_name(f".{self.out_path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(self.result, indent=2) + "\n")
+        os.replace(tmp, self.out_path)
 
     def run(self, engine: Engine, budget: int, seed: int) -> float:
         """Search on ``engine``; return the best cost (inf when every evaluation failed)."""
