@@ -88,6 +88,17 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_real(value) -> bool:
+    """Whether a decoded JSON value is a number a float holds (an int may be too large)."""
+    if not _is_number(value):
+        return False
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
+
+
 def guarded(fallback=None, label=None, sticky=True):
     """Decorate a slave method so that an exception becomes an error log, never a raise.
 
@@ -648,7 +659,10 @@ class GuardedSlave(Fmi2Slave):
             return None
         if not isinstance(decoded, dict):
             return None
-        problems = GuardedSlave._state_problems(decoded, slave)
+        try:
+            problems = GuardedSlave._state_problems(decoded, slave)
+        except Exception as exc:  # noqa: BLE001 - nothing may reach the C side
+            problems = [f"the state cannot be checked ({type(exc).__name__}: {exc})"]
         if problems and slave is not None:
             slave.log(f"{slave.instance_name}: fmi2DeSerializeFMUstate refused: the bytes decode, "
                       f"but not to a state of this FMU: {'; '.join(problems)}", Fmi2Status.error)
@@ -659,7 +673,7 @@ class GuardedSlave(Fmi2Slave):
         """Why the decoded ``state`` is not one of ``slave``'s (of any slave, without one)."""
         problems = [f"entry {k!r} is missing" for k in GuardedSlave._STATE_KEYS if k not in state]
         time = state.get("time", 0.0)
-        if not (_is_number(time) and math.isfinite(time)):
+        if not (_is_real(time) and math.isfinite(time)):
             problems.append(f"time = {time!r} is not a finite number")
         if not (state.get("failure") is None or isinstance(state["failure"], str)):
             problems.append(f"failure = {state['failure']!r} is neither null nor a text")
@@ -680,11 +694,11 @@ class GuardedSlave(Fmi2Slave):
                                 + (f"{len(values)} values" if isinstance(values, list)
                                    else f"the value {values!r:.60}")
                                 + f", not {len(arrays[name])}")
-            else:
+            elif values:  # (a zero-length array has no element to tell its type, nor to check)
                 kind = type(arrays[name][0])
                 fits = {bool: lambda v: isinstance(v, bool),
                         int: lambda v: isinstance(v, int) and not isinstance(v, bool)}.get(
-                            kind, _is_number)
+                            kind, _is_real)
                 problems += [f"variable {name!r}[{k}] = {v!r:.60} is not a "
                              + {bool: "boolean", int: "whole number"}.get(kind, "number")
                              for k, v in enumerate(values) if not fits(v)]

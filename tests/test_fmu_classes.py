@@ -434,3 +434,29 @@ def test_the_decoder_alone_answers_whether_bytes_are_a_state_of_this_slave():
     assert "variable 'x' has 2 values, not 3" in text and "entry 'slack' is missing" in text, text
     assert CdprPlant._fmu_state_from_bytes(blob, plant) == saved
     assert messages(plant) == []
+
+
+def test_the_decoder_names_a_huge_number_and_an_empty_array_and_never_raises():
+    """Bytes that decode to numbers no float holds, or a slave with a zero-length array
+    variable, are answered by name (None and one logged error), never by an exception."""
+    plant = initialized_plant()
+    saved = json.loads(CdprPlant._fmu_state_to_bytes(plant._get_fmu_state()))
+    messages(plant)
+    for label, change, problem in [
+            ("a huge time", lambda s: s.update(time=10 ** 400), "time = 1000"),
+            ("a huge value of x", lambda s: s["__vars__"]["x"].__setitem__(0, 10 ** 400),
+             "variable 'x'[0] = 1000")]:
+        state = copy.deepcopy(saved)
+        change(state)
+        assert CdprPlant._fmu_state_from_bytes(json.dumps(state).encode(), plant) is None, label
+        (status, text), = messages(plant)
+        assert status == "error" and problem in text, (label, text)
+    plant.table.arrays["empty"] = []  # a slave whose array variable has no elements
+    state = copy.deepcopy(saved)
+    state["__vars__"]["empty"] = []
+    assert CdprPlant._fmu_state_from_bytes(json.dumps(state).encode(), plant) == state
+    assert messages(plant) == []
+    state["__vars__"]["empty"] = [1.0]
+    assert CdprPlant._fmu_state_from_bytes(json.dumps(state).encode(), plant) is None
+    (_, text), = messages(plant)
+    assert "variable 'empty' has 1 values, not 0" in text, text
