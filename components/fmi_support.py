@@ -710,6 +710,10 @@ class GuardedSlave(Fmi2Slave):
 
     @guarded()
     def _get_fmu_state(self):
+        return self._snapshot_fmu_state()
+
+    def _snapshot_fmu_state(self):
+        """The body of :meth:`_get_fmu_state`, unguarded: it raises what goes wrong."""
         return self.table.snapshot({"time": self._time, "failure": self.failure,
                                     "ready": self.ready, "initializing": self._initializing,
                                     **self._internal()})
@@ -718,15 +722,25 @@ class GuardedSlave(Fmi2Slave):
     def _set_fmu_state(self, state) -> bool:
         """Restore ``state``, one of :meth:`_get_fmu_state` or of :meth:`_fmu_state_from_bytes`
         (which judged it a state of this FMU); False (logged, the instance left as it was) if
-        the slave cannot restore it."""
-        backup = self._get_fmu_state()
+        the slave cannot restore it, or no backup of the current state can be taken first.
+        Should the backup not restore either, that is logged too, and the instance refuses to
+        step (its state is neither)."""
+        backup = self._snapshot_fmu_state()  # raising here: False, nothing changed
         try:
             self._apply_fmu_state(state)
         except Exception as exc:  # noqa: BLE001 - the C side answers fmi2Error
-            self._apply_fmu_state(backup)  # as it was
-            self.log(f"{self.instance_name}: fmi2SetFMUstate refused: the slave cannot restore "
-                     f"the state ({type(exc).__name__}: {exc}); the instance is as it was",
-                     Fmi2Status.error)
+            why = f"the slave cannot restore the state ({type(exc).__name__}: {exc})"
+            try:
+                self._apply_fmu_state(backup)  # as it was
+            except Exception as again:  # noqa: BLE001
+                self.failure = (f"fmi2SetFMUstate: {why}, nor the state it had before "
+                                f"({type(again).__name__}: {again})")
+                self.log(f"{self.instance_name}: fmi2SetFMUstate refused: {why}, nor the state "
+                         f"it had before ({type(again).__name__}: {again}); the instance is in "
+                         "neither state and refuses to step", Fmi2Status.error)
+                return False
+            self.log(f"{self.instance_name}: fmi2SetFMUstate refused: {why}; the instance is as "
+                     "it was", Fmi2Status.error)
             return False
         return True
 

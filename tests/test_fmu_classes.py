@@ -460,3 +460,44 @@ def test_the_decoder_names_a_huge_number_and_an_empty_array_and_never_raises():
     assert CdprPlant._fmu_state_from_bytes(json.dumps(state).encode(), plant) is None
     (_, text), = messages(plant)
     assert "variable 'empty' has 1 values, not 0" in text, text
+
+
+def test_a_state_that_cannot_be_set_nor_undone_is_answered_false_with_both_failures_logged():
+    """When the slave cannot restore the state, nor then the state it had (its _restore always
+    raises), fmi2SetFMUstate answers False and says both, and the instance refuses to step."""
+    plant = initialized_plant()
+    assert plant.do_step(0.0, 1e-3)
+    state = plant._get_fmu_state()
+    messages(plant)
+
+    def cannot(internal):
+        raise ValueError("cannot restore")
+
+    plant._restore = cannot
+    assert plant._set_fmu_state(state) is False
+    (status, text), = messages(plant)
+    assert status == "error" and "fmi2SetFMUstate refused" in text, text
+    assert "nor the state it had before" in text and "ValueError: cannot restore" in text, text
+    assert plant.failure is not None and not plant.do_step(1e-3, 1e-3)
+
+
+def test_a_state_set_when_the_backup_cannot_be_taken_is_refused_and_changes_nothing():
+    """The backup is taken before anything changes: if it cannot be, the state is refused
+    (False, logged) and the instance is as it was, not marked failed."""
+    plant = initialized_plant()
+    assert plant.do_step(0.0, 1e-3)
+    state = plant._get_fmu_state()
+    assert plant.do_step(1e-3, 1e-3)
+    before = CdprPlant._fmu_state_to_bytes(plant._get_fmu_state())
+    messages(plant)
+
+    def cannot():
+        raise ValueError("no internal state")
+
+    plant._internal = cannot
+    assert plant._set_fmu_state(state) is False
+    (status, text), = messages(plant)
+    assert status == "error" and "no internal state" in text, text
+    del plant._internal
+    assert plant.failure is None
+    assert CdprPlant._fmu_state_to_bytes(plant._get_fmu_state()) == before
