@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import logging
 import subprocess
 import sys
 import tomllib
@@ -203,6 +204,53 @@ def test_a_samples_fmu_messages_are_tagged_or_kept_quiet(fmu_dir, tmp_path, capf
     assert err and all(line.startswith("rigid sample 0: ") for line in err), err
     assert any("cable 1 is slack" in line for line in err)
 
+
+
+def test_tagged_fmu_messages_of_samples_overlapping_in_threads_carry_their_own_tag(capsys):
+    """A worker with several threads (a user's --scheduler cluster) runs samples at once: each
+    line carries the tag of the sample of its own thread, and a thread that runs no sample
+    still has its messages handled by the handlers above (here pytest's), never tagged."""
+    import threading
+
+    from orchestrator.cdpr.study.engine import _TaggedFmuMessages
+
+    fmu_log = logging.getLogger("orchestrator.fmu")
+    both_in = threading.Barrier(2)
+    one_done = threading.Event()
+
+    def sample(tag, first):
+        with _TaggedFmuMessages.sample(tag, True):
+            both_in.wait()  # both samples run now
+            fmu_log.warning("%s: from %s", "inst", tag)
+            if first:
+                one_done.set()  # leaves its sample while the other still runs
+            else:
+                one_done.wait()
+            fmu_log.warning("%s: again from %s", "inst", tag)
+
+    threads = [threading.Thread(target=sample, args=(tag, tag == "A sample 0"))
+               for tag in ("A sample 0", "B sample 1")]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    lines = capsys.readouterr().err.splitlines()
+    assert sorted(lines) == sorted(f"{tag}: inst: {what} {tag}" for tag in ("A sample 0", "B sample 1")
+                                   for what in ("from", "again from")), lines
+    above = []  # a handler above, as a user's logging configuration has
+
+    class Above(logging.Handler):
+        def emit(self, record):
+            above.append(record.getMessage())
+
+    handler = Above(logging.WARNING)
+    logging.getLogger("orchestrator").addHandler(handler)
+    try:
+        fmu_log.warning("no sample here")
+    finally:
+        logging.getLogger("orchestrator").removeHandler(handler)
+    assert above == ["no sample here"]
+    assert capsys.readouterr().err == ""
 
 # --- docs that match ------------------------------------------------------------------------------
 def test_fmus_readme_lists_every_fmu_the_build_makes():

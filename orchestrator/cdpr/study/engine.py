@@ -20,6 +20,7 @@ import os
 import socket
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -133,28 +134,58 @@ def _row_of(task: Task, run: Run) -> SampleRow:
 
 
 class _TaggedFmuMessages(logging.Handler):
-    """The FMUs' messages during one sample, on standard error, each tagged with the scenario
-    and the sample it came from (or none, when the user did not ask for them)."""
+    """The FMUs' messages of the samples, on standard error, each tagged with the scenario and
+    the sample it came from (or none, when the user did not ask for them).
 
-    def __init__(self, task: Task, shown: bool):
-        super().__init__(logging.DEBUG if shown else logging.CRITICAL + 1)
-        self.tag = f"{task.scenario} sample {task.sample}"
+    One handler per process (:meth:`sample` installs it the first time) on the logger
+    ``orchestrator.fmu``, which from then on never propagates (never the bare message through
+    the root logger) and lets every level through; the sample each thread runs is in a
+    thread-local, so samples that overlap on a worker with several threads keep their own tags.
+    A thread that runs no sample has its messages handled as before: by the handlers above,
+    from the level the logger had.
+    """
 
-    def emit(self, record: logging.LogRecord) -> None:  # the message names its FMU instance
-        print(f"{self.tag}: {record.getMessage()}", file=sys.stderr, flush=True)
+    _lock = threading.Lock()
+    _handler: "_TaggedFmuMessages | None" = None
+    _current = threading.local()  # .sample: (tag, shown) of the sample this thread runs
 
+    def __init__(self):
+        super().__init__(logging.NOTSET)
+        self.untagged_level = logging.NOTSET
+
+    @classmethod
     @contextlib.contextmanager
-    def installed(self):
-        fmu_log = logging.getLogger("orchestrator.fmu")
-        before = fmu_log.propagate, fmu_log.level
-        fmu_log.addHandler(self)
-        fmu_log.propagate = False  # never the bare message through the root logger
-        fmu_log.setLevel(logging.DEBUG)
+    def sample(cls, tag: str, shown: bool):
+        """While this thread runs the sample ``tag``: its FMU messages tagged, or quiet."""
+        cls._install()
+        previous = getattr(cls._current, "sample", None)
+        cls._current.sample = (tag, shown)
         try:
             yield
         finally:
-            fmu_log.removeHandler(self)
-            fmu_log.propagate, fmu_log.level = before[0], before[1]
+            cls._current.sample = previous
+
+    @classmethod
+    def _install(cls) -> None:
+        fmu_log = logging.getLogger("orchestrator.fmu")
+        with cls._lock:
+            if cls._handler is None:
+                cls._handler = cls()
+                cls._handler.untagged_level = fmu_log.level
+                fmu_log.addHandler(cls._handler)
+            elif fmu_log.level != logging.DEBUG:  # set again since (a command line, in-process)
+                cls._handler.untagged_level = fmu_log.level
+            fmu_log.propagate = False
+            fmu_log.setLevel(logging.DEBUG)
+
+    def emit(self, record: logging.LogRecord) -> None:  # the message names its FMU instance
+        sample = getattr(self._current, "sample", None)
+        if sample is None:  # no sample in this thread: as if the logger still propagated
+            parent = logging.getLogger("orchestrator.fmu").parent
+            if record.levelno >= (self.untagged_level or parent.getEffectiveLevel()):
+                parent.callHandlers(record)
+        elif sample[1]:
+            print(f"{sample[0]}: {record.getMessage()}", file=sys.stderr, flush=True)
 
 
 def run_sample(task: Task, blobs: dict, fmu_messages: bool = False) -> SampleRow:
@@ -165,7 +196,7 @@ def run_sample(task: Task, blobs: dict, fmu_messages: bool = False) -> SampleRow
     with the scenario and sample; otherwise they are kept quiet, as ``run`` keeps them (a failed
     sample's reason is in its row all the same).
     """
-    with _TaggedFmuMessages(task, fmu_messages).installed():
+    with _TaggedFmuMessages.sample(f"{task.scenario} sample {task.sample}", fmu_messages):
         return _run_sample(task, blobs)
 
 
