@@ -253,6 +253,8 @@ class Execution:
                     step(t, h if exact else t_next - t)
                     outcome.steps = k + 1
                     outcome.time = t = t_next
+                    # _observe inlined (a try per run, not a call and a try per observer and
+                    # step: its cost is per step); it must stay the same as _observe
                     try:
                         for obs in observers:
                             obs.observe(k + 1, t, algorithm)
