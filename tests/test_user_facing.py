@@ -235,8 +235,8 @@ def test_tagged_fmu_messages_of_samples_overlapping_in_threads_carry_their_own_t
     for thread in threads:
         thread.join()
     lines = capsys.readouterr().err.splitlines()
-    assert sorted(lines) == sorted(f"{tag}: inst: {what} {tag}" for tag in ("A sample 0", "B sample 1")
-                                   for what in ("from", "again from")), lines
+    assert sorted(lines) == sorted(f"{tag}: inst: {what} {tag}" for what in ("from", "again from")
+                                   for tag in ("A sample 0", "B sample 1")), lines
     above = []  # a handler above, as a user's logging configuration has
 
     class Above(logging.Handler):
