@@ -18,11 +18,13 @@ import json
 import logging
 import os
 import socket
-import stat
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+
+from components.build import PrivateCacheError, check_private, private_cache
 
 from ...core.errors import CosimError
 from ..results import integral_squared_winch_error
@@ -53,46 +55,31 @@ class ClusterError(CosimError):
 def fmu_cache_dir() -> Path:
     """This user's private cache of FMUs by content hash, created when missing.
 
-    ``$XDG_CACHE_HOME/cdpr-cosim/fmus`` (``~/.cache/cdpr-cosim/fmus`` by default); where the
-    home folder cannot be written, ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folder is created
-    with mode 0700; one that exists is used only when it is a real folder (not a link) owned by
-    this user that no one else may enter.
+    ``$XDG_CACHE_HOME/cdpr-cosim/fmus`` (``~/.cache/cdpr-cosim/fmus`` by default,
+    :func:`components.build.private_cache`); where the home folder cannot be written,
+    ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folders are created with mode 0700; one that exists
+    is used only when it is a real folder (not a link) owned by this user that no one else may
+    enter.
 
     Raises
     ------
     CosimError
-        If the folder is not private, naming its owner and mode.
+        If a folder is not private, naming it, its owner and mode.
     """
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    folder = Path(base) / "cdpr-cosim" / "fmus"
     try:
-        folder.parent.mkdir(parents=True, exist_ok=True)
-    except OSError:  # no writable home (a service account): the temporary folder
-        uid = os.getuid() if hasattr(os, "getuid") else "user"
-        folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
-    try:
-        folder.mkdir(mode=0o700)
-    except FileExistsError:
-        pass
-    _check_private(folder)
-    return folder
-
-
-def _check_private(folder: Path) -> None:
-    info = os.lstat(folder)
-    if os.name == "nt":  # no POSIX owner and mode to check
-        return
-    problems = []
-    if not stat.S_ISDIR(info.st_mode):
-        problems.append("it is not a folder (a symbolic link or a file)")
-    if info.st_uid != os.getuid():
-        problems.append(f"it is owned by uid {info.st_uid}, not by you (uid {os.getuid()})")
-    if stat.S_IMODE(info.st_mode) & 0o077:
-        problems.append(f"mode {stat.S_IMODE(info.st_mode):o} lets others in")
-    if problems:
-        raise CosimError(f"FMU cache folder '{folder}' is not private: {'; '.join(problems)}; "
-                         "it must be a folder of yours with mode 700: remove it, or set "
-                         "XDG_CACHE_HOME to a folder of your own")
+        try:
+            return private_cache("fmus")
+        except OSError:  # no writable home (a service account): the temporary folder
+            uid = os.getuid() if hasattr(os, "getuid") else "user"
+            folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
+            try:
+                folder.mkdir(mode=0o700)
+            except FileExistsError:
+                pass
+            check_private(folder)
+            return folder
+    except PrivateCacheError as err:
+        raise CosimError(f"FMU {err}") from None
 
 
 def _read_checked(path: Path, digest: str) -> bool:
@@ -147,28 +134,58 @@ def _row_of(task: Task, run: Run) -> SampleRow:
 
 
 class _TaggedFmuMessages(logging.Handler):
-    """The FMUs' messages during one sample, on standard error, each tagged with the scenario
-    and the sample it came from (or none, when the user did not ask for them)."""
+    """The FMUs' messages of the samples, on standard error, each tagged with the scenario and
+    the sample it came from (or none, when the user did not ask for them).
 
-    def __init__(self, task: Task, shown: bool):
-        super().__init__(logging.DEBUG if shown else logging.CRITICAL + 1)
-        self.tag = f"{task.scenario} sample {task.sample}"
+    One handler per process (:meth:`sample` installs it the first time) on the logger
+    ``orchestrator.fmu``, which from then on never propagates (never the bare message through
+    the root logger) and lets every level through; the sample each thread runs is in a
+    thread-local, so samples that overlap on a worker with several threads keep their own tags.
+    A thread that runs no sample has its messages handled as before: by the handlers above,
+    from the level the logger had.
+    """
 
-    def emit(self, record: logging.LogRecord) -> None:  # the message names its FMU instance
-        print(f"{self.tag}: {record.getMessage()}", file=sys.stderr, flush=True)
+    _lock = threading.Lock()
+    _handler: "_TaggedFmuMessages | None" = None
+    _current = threading.local()  # .sample: (tag, shown) of the sample this thread runs
 
+    def __init__(self):
+        super().__init__(logging.NOTSET)
+        self.untagged_level = logging.NOTSET
+
+    @classmethod
     @contextlib.contextmanager
-    def installed(self):
-        fmu_log = logging.getLogger("orchestrator.fmu")
-        before = fmu_log.propagate, fmu_log.level
-        fmu_log.addHandler(self)
-        fmu_log.propagate = False  # never the bare message through the root logger
-        fmu_log.setLevel(logging.DEBUG)
+    def sample(cls, tag: str, shown: bool):
+        """While this thread runs the sample ``tag``: its FMU messages tagged, or quiet."""
+        cls._install()
+        previous = getattr(cls._current, "sample", None)
+        cls._current.sample = (tag, shown)
         try:
             yield
         finally:
-            fmu_log.removeHandler(self)
-            fmu_log.propagate, fmu_log.level = before[0], before[1]
+            cls._current.sample = previous
+
+    @classmethod
+    def _install(cls) -> None:
+        fmu_log = logging.getLogger("orchestrator.fmu")
+        with cls._lock:
+            if cls._handler is None:
+                cls._handler = cls()
+                cls._handler.untagged_level = fmu_log.level
+                fmu_log.addHandler(cls._handler)
+            elif fmu_log.level != logging.DEBUG:  # set again since (a command line, in-process)
+                cls._handler.untagged_level = fmu_log.level
+            fmu_log.propagate = False
+            fmu_log.setLevel(logging.DEBUG)
+
+    def emit(self, record: logging.LogRecord) -> None:  # the message names its FMU instance
+        sample = getattr(self._current, "sample", None)
+        if sample is None:  # no sample in this thread: as if the logger still propagated
+            parent = logging.getLogger("orchestrator.fmu").parent
+            if record.levelno >= (self.untagged_level or parent.getEffectiveLevel()):
+                parent.callHandlers(record)
+        elif sample[1]:
+            print(f"{sample[0]}: {record.getMessage()}", file=sys.stderr, flush=True)
 
 
 def run_sample(task: Task, blobs: dict, fmu_messages: bool = False) -> SampleRow:
@@ -179,7 +196,7 @@ def run_sample(task: Task, blobs: dict, fmu_messages: bool = False) -> SampleRow
     with the scenario and sample; otherwise they are kept quiet, as ``run`` keeps them (a failed
     sample's reason is in its row all the same).
     """
-    with _TaggedFmuMessages(task, fmu_messages).installed():
+    with _TaggedFmuMessages.sample(f"{task.scenario} sample {task.sample}", fmu_messages):
         return _run_sample(task, blobs)
 
 
