@@ -597,7 +597,9 @@ class PrivateCacheError(RuntimeError):
 
 def check_private(folder: Path) -> None:
     """Raise :class:`PrivateCacheError` unless ``folder`` is a real folder (not a link) owned by
-    this user that no one else may enter (no check on Windows, which has no POSIX owner/mode)."""
+    this user that no one else may write to; one that others may only read or enter (a
+    ``cdpr-cosim`` made with the default umask by an older version) is made 0700, since no one
+    else can have put anything in it (no check on Windows, which has no POSIX owner/mode)."""
     if os.name == "nt":
         return
     info = os.lstat(folder)
@@ -606,10 +608,14 @@ def check_private(folder: Path) -> None:
         problems.append("it is not a folder (a symbolic link or a file)")
     if info.st_uid != os.getuid():
         problems.append(f"it is owned by uid {info.st_uid}, not by you (uid {os.getuid()})")
-    if stat.S_IMODE(info.st_mode) & 0o077:
-        problems.append(f"mode {stat.S_IMODE(info.st_mode):o} lets others in")
+    mode = stat.S_IMODE(info.st_mode)
+    if mode & 0o022:
+        problems.append(f"mode {mode:o} lets others write to it")
     if problems:
         raise PrivateCacheError(folder, problems)
+    if mode & 0o077:
+        os.chmod(folder, 0o700)
+        logger.info("made the cache folder %s private (mode %o -> 700)", folder, mode)
 
 
 def private_cache(*sub: str) -> Path:
