@@ -206,7 +206,8 @@ def test_a_samples_fmu_messages_are_tagged_or_kept_quiet(fmu_dir, tmp_path, capf
 
 
 
-def test_tagged_fmu_messages_of_samples_overlapping_in_threads_carry_their_own_tag(capsys):
+def test_tagged_fmu_messages_of_samples_overlapping_in_threads_carry_their_own_tag(
+        capsys, monkeypatch):
     """A worker with several threads (a user's --scheduler cluster) runs samples at once: each
     line carries the tag of the sample of its own thread, and a thread that runs no sample
     still has its messages handled by the handlers above (here pytest's), never tagged."""
@@ -215,6 +216,9 @@ def test_tagged_fmu_messages_of_samples_overlapping_in_threads_carry_their_own_t
     from orchestrator.cdpr.study.engine import _TaggedFmuMessages
 
     fmu_log = logging.getLogger("orchestrator.fmu")
+    # A worker's logger as a fresh process has it: no level of its own (the command line of an
+    # in-process test before this one may have set CRITICAL, its "quiet").
+    monkeypatch.setattr(fmu_log, "level", logging.NOTSET)
     both_in = threading.Barrier(2)
     one_done = threading.Event()
 
@@ -251,6 +255,7 @@ def test_tagged_fmu_messages_of_samples_overlapping_in_threads_carry_their_own_t
         logging.getLogger("orchestrator").removeHandler(handler)
     assert above == ["no sample here"]
     assert capsys.readouterr().err == ""
+
 
 # --- docs that match ------------------------------------------------------------------------------
 def test_fmus_readme_lists_every_fmu_the_build_makes():
