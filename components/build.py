@@ -636,12 +636,18 @@ def private_cache(*sub: str) -> Path:
     Path(base).mkdir(parents=True, exist_ok=True)
     folder = Path(base)
     for name in ("cdpr-cosim", *sub):
-        folder = folder / name
-        try:
-            folder.mkdir(mode=0o700)
-        except FileExistsError:
-            pass
-        check_private(folder)
+        folder = private_folder(folder / name)
+    return folder
+
+
+def private_folder(folder: Path) -> Path:
+    """``folder``, created with mode 0700 when missing, and checked with :func:`check_private`
+    whoever created it."""
+    try:
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    check_private(folder)
     return folder
 
 

@@ -159,20 +159,19 @@ def _statics(args) -> int:
 def _workspace(args) -> int:
     import json
     from ..core.progress import TaskProgress
-    from .outputs import check_output
-    from .workspace import evaluate, parse_grid, write_workspace
+    from .outputs import check_output, claim_output
+    from .workspace import WORKSPACE_FILES, evaluate, parse_grid, write_workspace
     robot = _robot(args.robot)
     try:
         axes = parse_grid(args.grid)
     except ValueError as exc:
         raise _UsageError(f"--grid {exc}") from None
-    writes = ("workspace.json", "points.csv", "workspace.png")
+    writes = WORKSPACE_FILES
     check_output(args.out, "workspace", args.overwrite, inputs=[robot.file], writes=writes)
     methods = ("lp",) if args.method == "lp" else ("lp", args.method)
     with TaskProgress(axes[0].count, f"workspace {robot.name}", "x plane",
                       enabled=not args.quiet) as progress:
         result = evaluate(robot, axes, args.payload, methods, progress)
-    from .outputs import claim_output
     claim_output(args.out, "workspace", args.overwrite, inputs=[robot.file], writes=writes)
     info = write_workspace(robot, result, args.out, args.payload, args.method)
     if args.json:

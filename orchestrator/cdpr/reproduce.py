@@ -6,6 +6,7 @@ feed-forward that also inverts the winches (``[controller] winch_feedforward = t
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.resources
 import json
 import logging
@@ -126,14 +127,10 @@ def write_table(results: dict, path) -> str:
 def _run_all(tasks, jobs: int, progress: TaskProgress) -> dict:
     """Strategy name -> run summary, ``jobs`` at a time; ``progress`` counts each run done."""
     runs = {}
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for name, run in map(Future.result, as_completed(pool.submit(_run_one, t) for t in tasks)):
-                runs[name] = run
-                progress.advance(f"{name} {run['status']}")
-    else:
-        for task in tasks:
-            name, run = _run_one(task)
+    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else contextlib.nullcontext() as pool:
+        done = (map(Future.result, as_completed(pool.submit(_run_one, t) for t in tasks))
+                if pool else map(_run_one, tasks))
+        for name, run in done:
             runs[name] = run
             progress.advance(f"{name} {run['status']}")
     return runs

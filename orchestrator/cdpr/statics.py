@@ -73,13 +73,19 @@ def _json_number(value: float):
     return value if math.isfinite(value) else str(value)
 
 
-def _bounds(robot: RobotDescription):
+def tension_bounds(robot: RobotDescription) -> tuple[list, list]:
+    """Every cable's (t_min, t_max) [N], as two lists in the order of the cables."""
     return [c.t_min for c in robot.cables], [c.t_max for c in robot.cables]
 
 
 def gravity_load(robot: RobotDescription, mass: float) -> list[float]:
     """The weight m g [N] of ``mass`` on the robot's platform (gravity along -z)."""
     return [0.0, 0.0, -mass * robot.gravity]
+
+
+def holding_wrench(robot: RobotDescription, mass: float) -> list[float]:
+    """The force w = -m g [N] the cables must exert to hold ``mass`` at rest."""
+    return [-f for f in gravity_load(robot, mass)]
 
 
 def payload_response(robot: RobotDescription, pose, tensions, payload: float) -> PayloadResponse:
@@ -114,20 +120,19 @@ def statics_at(robot: RobotDescription, pose, payload: float = 0.0,
         raise StaticsInputError(f"{robot.file}: model = \"{robot.model}\": statics handles "
                                 "point-mass platforms only so far")
     pose = tuple(float(v) for v in pose)
-    t_min, t_max = _bounds(robot)
+    t_min, t_max = tension_bounds(robot)
     try:
         w_matrix = tension.structure_matrix(robot.exit_points, pose)
     except GeometryError as exc:
         raise StaticsInputError(f"{robot.file}: pose {list(pose)} m: {exc}") from None
     total = robot.mass + payload
-    wrench = [-f for f in gravity_load(robot, total)]
+    wrench = holding_wrench(robot, total)
     solution = tension.distribute_tensions(method, w_matrix, wrench, t_min, t_max)
     margin = tension.tension_margin(w_matrix, wrench, t_min, t_max)
     response = None
     if payload > 0.0:
         alone = tension.distribute_tensions(method, w_matrix,
-                                            [-f for f in gravity_load(robot, robot.mass)],
-                                            t_min, t_max)
+                                            holding_wrench(robot, robot.mass), t_min, t_max)
         if not alone.feasible:
             raise CosimError(f"{robot.file}: pose {list(pose)} m: no feasible tensions hold the "
                              f"platform alone ({alone.message}), so there is no cable setting "

@@ -20,10 +20,12 @@ from components.physics import tension
 from components.physics.geometry import GeometryError
 
 from .robot_file import RobotDescription
-from .statics import StaticsInputError, gravity_load
+from .statics import StaticsInputError, holding_wrench, tension_bounds
 
 #: The methods a workspace can be judged by: the margin LP (the definition) and the closed forms.
 METHODS = ("lp", *(m for m in tension.DISTRIBUTION_METHODS if m != "qp"))
+#: What ``workspace`` writes in its folder (its folder holding anything else is refused).
+WORKSPACE_FILES = ("workspace.json", "points.csv", "workspace.png")
 #: Below this |margin| [N] a point is on the workspace's border, where methods may disagree;
 #: the workspace is closed (margin >= 0), so to rounding a border point counts as inside.
 BORDER = 1e-6
@@ -103,8 +105,8 @@ def evaluate(robot: RobotDescription, axes, payload: float = 0.0, methods=METHOD
     if robot.model != "point":
         raise StaticsInputError(f"{robot.file}: model = \"{robot.model}\": the workspace "
                                 "handles point-mass platforms only so far")
-    t_min, t_max = [c.t_min for c in robot.cables], [c.t_max for c in robot.cables]
-    wrench = [-f for f in gravity_load(robot, robot.mass + payload)]
+    t_min, t_max = tension_bounds(robot)
+    wrench = holding_wrench(robot, robot.mass + payload)
     xs, ys, zs = (a.values() for a in axes)
     points, margins = [], []
     feasible = {m: [] for m in methods}

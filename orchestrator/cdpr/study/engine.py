@@ -24,7 +24,7 @@ import threading
 import time
 from pathlib import Path
 
-from components.build import PrivateCacheError, check_private, private_cache
+from components.build import PrivateCacheError, private_cache, private_folder
 
 from ...core.errors import CosimError
 from ..results import integral_squared_winch_error
@@ -59,7 +59,7 @@ def fmu_cache_dir() -> Path:
     :func:`components.build.private_cache`); where the home folder cannot be written,
     ``<tmp>/cdpr-cosim-fmu-cache-<uid>``. The folders are created with mode 0700; one that exists
     is used only when it is a real folder (not a link) owned by this user that no one else may
-    enter.
+    write to (:func:`components.build.check_private`, which makes it 0700).
 
     Raises
     ------
@@ -71,13 +71,7 @@ def fmu_cache_dir() -> Path:
             return private_cache("fmus")
         except OSError:  # no writable home (a service account): the temporary folder
             uid = os.getuid() if hasattr(os, "getuid") else "user"
-            folder = Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}"
-            try:
-                folder.mkdir(mode=0o700)
-            except FileExistsError:
-                pass
-            check_private(folder)
-            return folder
+            return private_folder(Path(tempfile.gettempdir()) / f"cdpr-cosim-fmu-cache-{uid}")
     except PrivateCacheError as err:
         raise CosimError(f"FMU {err}") from None
 
