@@ -9,9 +9,12 @@ from __future__ import annotations
 import math
 
 from .cdpr_variables import CdprSlave, declare_gains
-from .fmi_support import FmuInputError
 from .physics.params import PidGains
 from .physics import pid
+from .robot_data import ROBOT
+
+#: Torque limit of a winch whose robot file gives none (``inf``), used once limit_torque is set.
+DEFAULT_TORQUE_LIMIT = 10.0  # N.m
 
 
 class CdprPid(CdprSlave):
@@ -23,61 +26,54 @@ class CdprPid(CdprSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         t = self.table
-        self.q_ref = t.real("q_ref", 3, "input", "rad", "reference angle q_ref of winch {i}")
-        self.qd_ref = t.real("qd_ref", 3, "input", "rad/s", "rate of the reference angle of winch {i}")
-        self.q_m = t.real("q_m", 3, "input", "rad", "measured angle q_m of winch {i}")
-        self.qd_m = t.real("qd_m", 3, "input", "rad/s", "measured speed of winch {i}")
-        self.zeta_ff = t.real("zeta_ff", 3, "input", "N.m", "feed-forward torque zeta_rg of winch {i}")
-        self.zeta_m = t.real("zeta_m", 3, "output", "N.m", "motor torque zeta_m of winch {i} (eq. 3)")
+        n = self.n_cables
+        self.q_ref = t.real("q_ref", n, "input", "rad", "reference angle q_ref of winch {i}")
+        self.qd_ref = t.real("qd_ref", n, "input", "rad/s", "rate of the reference angle of winch {i}")
+        self.q_m = t.real("q_m", n, "input", "rad", "measured angle q_m of winch {i}")
+        self.qd_m = t.real("qd_m", n, "input", "rad/s", "measured speed of winch {i}")
+        self.zeta_ff = t.real("zeta_ff", n, "input", "N.m", "feed-forward torque zeta_rg of winch {i}")
+        self.zeta_m = t.real("zeta_m", n, "output", "N.m", "motor torque zeta_m of winch {i} (eq. 3)")
         self.kp, self.ki, self.kd = declare_gains(t, "")
+        # The robot file's torque limits: on where it gives one (finite) for some winch.
+        limits = ROBOT["torque_limit"]
         self.limit_on = t.boolean("limit_torque", "clip zeta_m to [-zeta_max, zeta_max] "
-                                  "(with anti-windup)", start=False)
-        self.zeta_max = t.real("zeta_max", 3, "parameter", "N.m",
+                                  "(with anti-windup)", start=any(map(math.isfinite, limits)))
+        self.zeta_max = t.real("zeta_max", n, "parameter", "N.m",
                                "torque limit of winch {i}, used when limit_torque is true",
-                               start=10.0, low=1e-12)
+                               start=[z if math.isfinite(z) else DEFAULT_TORQUE_LIMIT for z in limits],
+                               low=1e-12)
         t.feedthrough = {f"zeta_m[{i}]": [f"{g}[{i}]" for g in ("q_ref", "qd_ref", "q_m", "qd_m", "zeta_ff")]
-                         for i in (1, 2, 3)}
+                         for i in range(1, n + 1)}
         # At initialization the integral is 0: Ki does not enter zeta_m yet.
         t.depends_initially(["zeta_m"], ["Kp", "Kd", "limit_torque", "zeta_max"], per_element=True)
-        self._integral = (0.0, 0.0, 0.0)
-        self._gains: PidGains | None = None
+        self._integral = (0.0,) * n
 
-    def _build_gains(self) -> PidGains:
-        limit = tuple(self.zeta_max) if self.limit_on[0] else (math.inf,) * 3
-        gains = PidGains(kp=self.kp, ki=self.ki, kd=self.kd, limit=limit)
-        # The declared bounds first; the physics' own checks (NaN, which no bound catches) only
-        # when those hold, so that a value out of both is one message, not two.
-        problems = self.table.bound_problems() or gains.problems()
-        if problems:
-            raise FmuInputError("; ".join(problems))
-        return gains
+    def _model_parameters(self) -> PidGains:
+        limit = tuple(self.zeta_max) if self.limit_on[0] else (math.inf,) * self.n_cables
+        return PidGains(kp=self.kp, ki=self.ki, kd=self.kd, limit=limit)
 
-    def _initialize(self):
-        self._gains = self._build_gains()
-        self._integral = (0.0, 0.0, 0.0)
-        self._publish()
+    def _start(self):
+        self._integral = (0.0,) * self.n_cables
 
     def _errors(self):
         q_ref, q_m, qd_ref, qd_m = self.q_ref, self.q_m, self.qd_ref, self.qd_m
-        return ((q_ref[0] - q_m[0], q_ref[1] - q_m[1], q_ref[2] - q_m[2]),
-                (qd_ref[0] - qd_m[0], qd_ref[1] - qd_m[1], qd_ref[2] - qd_m[2]))
+        return ([a - b for a, b in zip(q_ref, q_m)], [a - b for a, b in zip(qd_ref, qd_m)])
 
     def _step(self, current_time, step_size):
         e, e_rate = self._errors()
         self._integral = pid.pid_integrate(e, e_rate, self._integral, self.zeta_ff,
-                                           self._gains, step_size)
+                                           self._params, step_size)
         self._publish()
 
     def _inputs_changed(self):
         self._publish()
 
-    def _internal(self):
+    def _save(self):
         return {"integral": list(self._integral)}
 
-    def _restore(self, internal):
-        self._integral = tuple(internal["integral"])
-        self._gains = self._build_gains() if self.ready else None
+    def _load(self, saved):
+        self._integral = tuple(saved["integral"])
 
     def _publish(self):
         e, e_rate = self._errors()
-        self.zeta_m[:] = pid.pid_output(e, e_rate, self._integral, self.zeta_ff, self._gains)
+        self.zeta_m[:] = pid.pid_output(e, e_rate, self._integral, self.zeta_ff, self._params)

@@ -1,22 +1,87 @@
-"""What the three CDPR slaves declare alike: the robot parameters, the PID gains, the base class.
+"""What the CDPR slaves declare alike: the robot parameters, the PID gains, the base class.
 
 The generic FMI glue is in :mod:`.fmi_support`; this module holds the CDPR's declarations
-(docs/model.md) on top of it.
+(docs/model.md) on top of it. The robot is :mod:`.robot_data`'s: N = ``N_CABLES`` elements in
+every per-cable variable, its data as start values.
 """
 from __future__ import annotations
 
 from . import __version__
-from .fmi_support import GuardedSlave, VariableTable
+from .fmi_support import FmuInputError, GuardedSlave, VariableTable
 from .physics import params
 from .pythonfmu_api import DefaultExperiment
+from .robot_data import N_CABLES, ROBOT
 
 
 class CdprSlave(GuardedSlave):
-    """Base of the three CDPR slaves: author, version and the paper's experiment (0-15 s, 1 ms)."""
+    """Base of the CDPR slaves: author, version, the paper's experiment (0-15 s, 1 ms), and the
+    life cycle of the model's parameters.
+
+    The base owns the parameters' life cycle: at initialization and after a state is restored
+    (once initialized) it builds them from the variables with :meth:`_model_parameters` and
+    checks them (the declared bounds first, then the model's own ``problems()``, so that a value
+    out of both is one message), raising :class:`~.fmi_support.FmuInputError` with every
+    problem. Subclasses fill in:
+
+    ``_model_parameters()``
+        The model's parameter object (with a ``problems()`` method) from the variables.
+    ``_start()``
+        The initial state from ``self._params``; then the outputs are published.
+    ``_publish()``
+        Write the outputs from the state.
+    ``_save()`` / ``_load(saved)``
+        The model's state beyond the variables (JSON-able), for FMU states.
+    """
 
     author = "cdpr-cosim"
     version = __version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=15.0, step_size=1e-3)
+    #: Number of cables N of the robot the FMU is built for.
+    n_cables = N_CABLES
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._params = None
+
+    # --- hooks ---------------------------------------------------------------------------------
+    def _model_parameters(self):
+        raise NotImplementedError
+
+    def _start(self) -> None:
+        raise NotImplementedError
+
+    def _publish(self) -> None:
+        raise NotImplementedError
+
+    def _save(self) -> dict:
+        return {}
+
+    def _load(self, saved: dict) -> None:
+        pass
+
+    # --- the life cycle ------------------------------------------------------------------------
+    def _checked_parameters(self):
+        """The model's parameters, checked; FmuInputError naming every problem."""
+        problems = self.table.bound_problems()
+        parameters = None
+        if not problems:
+            parameters = self._model_parameters()
+            problems = parameters.problems()
+        if problems:
+            raise FmuInputError("; ".join(dict.fromkeys(problems)))
+        return parameters
+
+    def _initialize(self):
+        self._params = self._checked_parameters()
+        self._start()
+        self._publish()
+
+    def _internal(self):
+        return self._save()
+
+    def _restore(self, internal):
+        self._load(internal)
+        self._params = self._checked_parameters() if self.ready else None
 
 
 def declare_robot_parameters(table: VariableTable) -> dict[str, list]:
@@ -26,29 +91,30 @@ def declare_robot_parameters(table: VariableTable) -> dict[str, list]:
     robot model). Returns the backing lists by parameter name.
     """
     exit_low, exit_high = -1e3, 1e3
+    n = N_CABLES
     declared = {
-        "b": table.real("b", (3, 3), "parameter", "m",
+        "b": table.real("b", (n, 3), "parameter", "m",
                         "cable exit point b_{i}, coordinate {axis} (paper §3)",
-                        start=params.DEFAULT_EXIT_POINTS, low=exit_low, high=exit_high),
+                        start=ROBOT["exit_points"], low=exit_low, high=exit_high),
         "m": table.real("m", (), "parameter", "kg", "end-effector mass m (paper §3)",
-                        start=params.DEFAULT_MASS, low=1e-9),
+                        start=ROBOT["mass"], low=1e-9),
         "g": table.real("g", (), "parameter", "m/s2", "gravity acceleration g, along -z",
-                        start=params.DEFAULT_GRAVITY, low=1e-9),
+                        start=ROBOT["gravity"], low=1e-9),
         "E": table.real("E", (), "parameter", "Pa", "cable modulus of elasticity E (paper eq. 5)",
-                        start=params.DEFAULT_YOUNG_MODULUS, low=1.0),
+                        start=ROBOT["E"], low=1.0),
         "d_cable": table.real("d_cable", (), "parameter", "m", "cable diameter",
-                              start=params.DEFAULT_CABLE_DIAMETER, low=1e-9),
+                              start=ROBOT["diameter"], low=1e-9),
         "c_damp": table.real("c_damp", (), "parameter", "N.s/m",
                              "Kelvin-Voigt cable damping (0 in the paper)",
-                             start=params.DEFAULT_CABLE_DAMPING, low=0.0),
-        "r": table.real("r", 3, "parameter", "m/rad",
+                             start=ROBOT["damping"], low=0.0),
+        "r": table.real("r", n, "parameter", "m/rad",
                         "drum radius incl. gear of winch {i}: cable length per winch radian (R of eq. 1)",
-                        start=params.DEFAULT_DRUM_RADIUS, low=1e-9),
-        "J": table.real("J", 3, "parameter", "kg.m2", "inertia J of winch {i} about its axis",
-                        start=params.DEFAULT_WINCH_INERTIA, low=1e-12),
-        "f_v": table.real("f_v", 3, "parameter", "N.m.s/rad", "viscous friction f_v of winch {i}",
-                          start=params.DEFAULT_VISCOUS_FRICTION, low=0.0),
-        "q0": table.real("q0", 3, "parameter", "rad",
+                        start=ROBOT["drum_radius"], low=1e-9),
+        "J": table.real("J", n, "parameter", "kg.m2", "inertia J of winch {i} about its axis",
+                        start=ROBOT["winch_inertia"], low=1e-12),
+        "f_v": table.real("f_v", n, "parameter", "N.m.s/rad", "viscous friction f_v of winch {i}",
+                          start=ROBOT["viscous_friction"], low=0.0),
+        "q0": table.real("q0", n, "parameter", "rad",
                          "winch angle offset q0 of winch {i} (paper eq. 1; 0 after homing)",
                          start=0.0),
         "ES": table.real("ES", (), "calculatedParameter", "N",
@@ -64,11 +130,12 @@ def declare_gains(table: VariableTable, whose: str) -> tuple[list, list, list]:
     ``whose`` completes the descriptions ("" for the PID, "predictor " for the reference's copy).
     """
     kp, ki, kd = params.PAPER_GAINS["rigid"]
-    return (table.real("Kp", 3, "parameter", "N.m/rad", f"{whose}PID proportional gain Kp, winch {{i}}",
+    n = N_CABLES
+    return (table.real("Kp", n, "parameter", "N.m/rad", f"{whose}PID proportional gain Kp, winch {{i}}",
                        start=kp, low=0.0),
-            table.real("Ki", 3, "parameter", "N.m/(rad.s)", f"{whose}PID integral gain Ki, winch {{i}}",
+            table.real("Ki", n, "parameter", "N.m/(rad.s)", f"{whose}PID integral gain Ki, winch {{i}}",
                        start=ki, low=0.0),
-            table.real("Kd", 3, "parameter", "N.m.s/rad", f"{whose}PID derivative gain Kd, winch {{i}}",
+            table.real("Kd", n, "parameter", "N.m.s/rad", f"{whose}PID derivative gain Kd, winch {{i}}",
                        start=kd, low=0.0))
 
 

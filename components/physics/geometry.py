@@ -1,6 +1,8 @@
-"""Cable geometry of a point-mass CDPR, and the 3-vector algebra it needs, on plain floats.
+"""Cable geometry of a point-mass CDPR on N cables, and the 3-vector algebra it needs, on plain
+floats.
 
-Vectors are sequences of three floats (tuples here); matrices are three rows.
+Vectors are sequences of three floats (tuples here); matrices are three rows; per-cable data
+are sequences of N rows.
 """
 from __future__ import annotations
 
@@ -56,27 +58,25 @@ def cable_vectors(x, b) -> tuple[list[float], list[tuple[float, float, float]]]:
     ----------
     x : sequence of 3 floats
         End-effector position [m].
-    b : 3 sequences of 3 floats
+    b : N sequences of 3 floats
         Exit points [m], one row per cable.
 
     Returns
     -------
-    lengths : list of 3 floats
+    lengths : list of N floats
         Geometric (stretched) cable lengths L_i = ||b_i - x|| [m].
-    units : list of 3 tuples
+    units : list of N tuples
         Row i is u_i = (b_i - x) / L_i.
     """
     x0, x1, x2 = x[0], x[1], x[2]
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b  # written out: the hottest kernel
     sqrt = math.sqrt
-    d0, d1, d2 = b00 - x0, b01 - x1, b02 - x2
-    e0, e1, e2 = b10 - x0, b11 - x1, b12 - x2
-    g0, g1, g2 = b20 - x0, b21 - x1, b22 - x2
-    L0 = sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    L1 = sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    L2 = sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-    return [L0, L1, L2], [(d0 / L0, d1 / L0, d2 / L0), (e0 / L1, e1 / L1, e2 / L1),
-                          (g0 / L2, g1 / L2, g2 / L2)]
+    lengths, units = [], []
+    for b0, b1, b2 in b:  # the hottest kernel: no helper calls
+        d0, d1, d2 = b0 - x0, b1 - x1, b2 - x2
+        L = sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        lengths.append(L)
+        units.append((d0 / L, d1 / L, d2 / L))
+    return lengths, units
 
 
 def length_rates(units, v) -> list[float]:
@@ -115,6 +115,8 @@ def trilaterate(b, lengths) -> tuple[float, float, float]:
         Exit points [m], one row per cable.
     lengths : sequence of 3 floats
         Distances [m].
+
+    (With N > 3 cables, pass three exit points that span a triangle and their lengths.)
 
     Returns
     -------

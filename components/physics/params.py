@@ -66,11 +66,15 @@ def all_finite(values) -> bool:
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Mechanical data of the 3-cable CDPR with a point-mass end-effector.
+    """Mechanical data of a CDPR with a point-mass end-effector on N >= 3 cables.
+
+    The number of cables N is the number of exit points; every per-cable vector has N
+    elements (a single number is repeated N times). All cables share one material (``es``,
+    ``damping``).
 
     Attributes
     ----------
-    b : tuple of 3 tuples of 3 floats
+    b : tuple of N tuples of 3 floats
         Cable exit points [m], row i is b_i.
     mass : float
         End-effector mass m [kg].
@@ -78,18 +82,21 @@ class RobotParams:
         Gravity acceleration g [m/s^2], acting along -z.
     es : float
         Axial rigidity ES of each cable [N].
-    r : tuple of 3 floats
+    r : tuple of N floats
         Drum radius including gear, cable length per winch radian [m/rad].
-    inertia : tuple of 3 floats
+    inertia : tuple of N floats
         Winch inertia J [kg m^2].
-    friction : tuple of 3 floats
+    friction : tuple of N floats
         Viscous winch friction f_v [N m s/rad].
     damping : float
         Kelvin-Voigt cable damping c [N s/m] (0 in the paper).
-    l0 : tuple of 3 floats
+    l0 : tuple of N floats
         Unstretched cable length at q = q0 [m] (paper eq. 1).
-    q0 : tuple of 3 floats
+    q0 : tuple of N floats
         Winch angle offset [rad] (paper eq. 1); 0 after homing.
+    t_min, t_max : tuple of N floats
+        Tension bounds [N] a tension distribution keeps to (default 0 and inf); the plant's
+        cables ignore them (a cable pulls what its stretch gives).
     """
 
     b: tuple = DEFAULT_EXIT_POINTS
@@ -100,19 +107,27 @@ class RobotParams:
     inertia: tuple = (DEFAULT_WINCH_INERTIA,) * 3
     friction: tuple = (DEFAULT_VISCOUS_FRICTION,) * 3
     damping: float = DEFAULT_CABLE_DAMPING
-    l0: tuple = (0.0, 0.0, 0.0)
-    q0: tuple = (0.0, 0.0, 0.0)
+    l0: tuple = 0.0
+    q0: tuple = 0.0
+    t_min: tuple = 0.0
+    t_max: tuple = math.inf
 
     def __post_init__(self):
         rows = tuple(self.b)
-        if len(rows) != 3:
-            raise ParameterError(f"exit points b must have shape (3, 3), got {len(rows)} rows")
+        if len(rows) < 3:
+            raise ParameterError(f"exit points b must have shape (N, 3) with N >= 3 cables, got "
+                                 f"{len(rows)} rows")
         object.__setattr__(self, "b", tuple(vector(row, 3, f"exit point b_{i + 1}")
                                             for i, row in enumerate(rows)))
-        for name in ("r", "inertia", "friction", "l0", "q0"):
-            object.__setattr__(self, name, vector(getattr(self, name), 3, name))
+        for name in ("r", "inertia", "friction", "l0", "q0", "t_min", "t_max"):
+            object.__setattr__(self, name, vector(getattr(self, name), len(rows), name))
         for name in ("mass", "gravity", "es", "damping"):
             object.__setattr__(self, name, float(getattr(self, name)))
+
+    @property
+    def n(self) -> int:
+        """Number of cables N."""
+        return len(self.b)
 
     @property
     def gravity_wrench(self) -> tuple[float, float, float]:
@@ -139,17 +154,31 @@ class RobotParams:
             out.append(f"damping = {self.damping!r} N.s/m is out of range: must be finite and >= 0")
         if not all_finite(self.q0):
             out.append(f"q0 = {list(self.q0)!r} rad must be finite")
+        for i, (low, high) in enumerate(zip(self.t_min, self.t_max)):
+            if not (math.isfinite(low) and low >= 0.0 and high >= low and not math.isnan(high)):
+                out.append(f"tension bounds [t_min, t_max][{i + 1}] = [{low!r}, {high!r}] N are "
+                           "out of range: need 0 <= t_min <= t_max (t_min finite, t_max may be inf)")
         if not all(all_finite(row) for row in self.b):
             out.append(f"exit points b = {[list(row) for row in self.b]!r} m must be finite")
-        else:
-            # Three exit points on one line leave the EE pose undetermined (W singular everywhere).
-            from .geometry import cross, norm, sub
-            e1, e2 = sub(self.b[1], self.b[0]), sub(self.b[2], self.b[0])
-            scale = max(norm(e1) * norm(e2), 1e-300)
-            if norm(cross(e1, e2)) / scale < 1e-6:
-                out.append(f"exit points b = {[list(row) for row in self.b]!r} m are collinear: "
-                           "they must span a triangle")
+        elif not spans_a_triangle(self.b):
+            # Exit points on one line leave the EE pose undetermined (W singular everywhere).
+            out.append(f"exit points b = {[list(row) for row in self.b]!r} m are collinear: "
+                       "they must span a triangle")
         return out
+
+
+def spans_a_triangle(points) -> bool:
+    """Whether some three of ``points`` (3-vectors) are not on one line (relative tolerance 1e-6)."""
+    from .geometry import cross, norm, sub
+    first = points[0]
+    for j in range(1, len(points)):
+        e1 = sub(points[j], first)
+        for k in range(j + 1, len(points)):
+            e2 = sub(points[k], first)
+            scale = max(norm(e1) * norm(e2), 1e-300)
+            if norm(cross(e1, e2)) / scale >= 1e-6:
+                return True
+    return False
 
 
 @dataclass(frozen=True)
@@ -203,17 +232,20 @@ class HelixParams:
 
 @dataclass(frozen=True)
 class PidGains:
-    """Diagonal PID gains, one entry per winch (a single number is used for all three).
+    """Diagonal PID gains, one entry per winch (a single number is used for all N).
+
+    N is the length of the first of kp, ki, kd, limit given as a sequence (3 when all are
+    single numbers); the others must have as many elements.
 
     Attributes
     ----------
-    kp : tuple of 3 floats
+    kp : tuple of N floats
         Proportional gain [N m/rad].
-    ki : tuple of 3 floats
+    ki : tuple of N floats
         Integral gain [N m/(rad s)].
-    kd : tuple of 3 floats
+    kd : tuple of N floats
         Derivative gain [N m s/rad].
-    limit : tuple of 3 floats
+    limit : tuple of N floats
         Torque limit |zeta_m| <= limit [N m]; ``inf`` disables it.
     """
 
@@ -223,8 +255,16 @@ class PidGains:
     limit: tuple = (math.inf,) * 3
 
     def __post_init__(self):
-        for name in ("kp", "ki", "kd", "limit"):
-            object.__setattr__(self, name, vector(getattr(self, name), 3, name))
+        names = ("kp", "ki", "kd", "limit")
+        sizes = [len(v) for v in (getattr(self, k) for k in names) if hasattr(v, "__len__")]
+        n = sizes[0] if sizes else 3
+        for name in names:
+            object.__setattr__(self, name, vector(getattr(self, name), n, name))
+
+    @property
+    def n(self) -> int:
+        """Number of winches N."""
+        return len(self.kp)
 
     def problems(self) -> list[str]:
         """List every gain that is out of range; empty when all are valid."""

@@ -1,43 +1,60 @@
-"""Elasto-dynamic model of the CDPR with winches (paper eqs. 7-8; docs/model.md).
+"""Elasto-dynamic model of the CDPR with winches (paper eqs. 7-8; docs/model.md), N cables.
 
-State vector y (12 floats): EE position x [m], EE velocity v [m/s], winch angles q [rad],
-winch speeds qd [rad/s]. Inputs u (6): motor torques zeta [N m], external force on the EE
+State vector y (6 + 2N floats): EE position x [m], EE velocity v [m/s], winch angles q [rad],
+winch speeds qd [rad/s]. Inputs u (N + 3): motor torques zeta [N m], external force on the EE
 [N]. A positive torque winds cable in, so the unstretched length is l_u = l0 + r (q0 - q).
 Everything runs on plain floats; vectors are sequences, results are tuples or lists.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
-from .geometry import GeometryError, cable_vectors, dot, solve3, trilaterate
-from .params import RobotParams, all_finite
+from .geometry import GeometryError, cable_vectors, dot, norm, solve3, trilaterate
+from .params import RobotParams, all_finite, spans_a_triangle
 
+X, V = slice(0, 3), slice(3, 6)
+
+
+class StateLayout(NamedTuple):
+    """Where the parts of the plant state y of a robot with N cables lie (slices of y)."""
+
+    x: slice   # EE position [m]
+    v: slice   # EE velocity [m/s]
+    q: slice   # winch angles [rad]
+    qd: slice  # winch speeds [rad/s]
+    size: int  # 6 + 2N
+
+
+def state_layout(n: int) -> StateLayout:
+    """The layout of the plant state of a robot with ``n`` cables."""
+    return StateLayout(X, V, slice(6, 6 + n), slice(6 + n, 6 + 2 * n), 6 + 2 * n)
+
+
+#: The paper robot's layout (N = 3): 12 states, q in y[6:9], qd in y[9:12].
 N_STATES = 12
-X, V, Q, QD = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
+Q, QD = state_layout(3).q, state_layout(3).qd
 
 
-def unstretched_length(q, p: RobotParams) -> tuple[float, float, float]:
+def unstretched_length(q, p: RobotParams) -> tuple[float, ...]:
     """Unstretched cable length l_u = l0 + r (q0 - q) [m] (paper eq. 1)."""
-    return tuple(p.l0[i] + p.r[i] * (p.q0[i] - q[i]) for i in range(3))
+    return tuple(p.l0[i] + p.r[i] * (p.q0[i] - q[i]) for i in range(p.n))
 
 
-def cable_tensions(lengths, units, v, l_u, lu_rate, p: RobotParams) -> tuple[float, float, float]:
+def cable_tensions(lengths, units, v, l_u, lu_rate, p: RobotParams) -> tuple[float, ...]:
     """Cable tensions [N] (paper eqs. 5, 7): tau = max(0, ES (L - l_u) / L + c d(L - l_u)/dt).
 
     ``lengths`` and ``units`` come from :func:`~.geometry.cable_vectors`; the damping term
-    (Kelvin-Voigt, ``p.damping``) uses dL/dt = -u . v. (Written out per cable: this runs four
-    times per RK4 step.)
+    (Kelvin-Voigt, ``p.damping``) uses dL/dt = -u . v. (This runs four times per RK4 step.)
     """
     es, c = p.es, p.damping
-    L0, L1, L2 = lengths
-    t0 = es * (L0 - l_u[0]) / L0
-    t1 = es * (L1 - l_u[1]) / L1
-    t2 = es * (L2 - l_u[2]) / L2
-    if c:
-        t0 += c * (-dot(units[0], v) - lu_rate[0])
-        t1 += c * (-dot(units[1], v) - lu_rate[1])
-        t2 += c * (-dot(units[2], v) - lu_rate[2])
-    return (t0 if t0 > 0.0 else 0.0, t1 if t1 > 0.0 else 0.0, t2 if t2 > 0.0 else 0.0)
+    out = []
+    for i, L in enumerate(lengths):
+        t = es * (L - l_u[i]) / L
+        if c:
+            t += c * (-dot(units[i], v) - lu_rate[i])
+        out.append(t if t > 0.0 else 0.0)
+    return tuple(out)
 
 
 def ee_acceleration(x, v, l_u, lu_rate, f_ext, p: RobotParams):
@@ -47,7 +64,7 @@ def ee_acceleration(x, v, l_u, lu_rate, f_ext, p: RobotParams):
     ----------
     x, v : sequence of 3 floats
         EE position [m] and velocity [m/s].
-    l_u, lu_rate : sequence of 3 floats
+    l_u, lu_rate : sequence of N floats
         Unstretched cable lengths [m] and their rates [m/s].
     f_ext : sequence of 3 floats
         External force on the EE [N].
@@ -58,17 +75,17 @@ def ee_acceleration(x, v, l_u, lu_rate, f_ext, p: RobotParams):
     -------
     accel : tuple of 3 floats
         EE acceleration [m/s^2].
-    tau : tuple of 3 floats
+    tau : tuple of N floats
         Cable tensions [N].
     """
     lengths, units = cable_vectors(x, p.b)
     tau = cable_tensions(lengths, units, v, l_u, lu_rate, p)
-    t0, t1, t2 = tau
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = units
     m = p.mass
-    fx = f_ext[0] + t0 * a0 + t1 * b0 + t2 * c0
-    fy = f_ext[1] + t0 * a1 + t1 * b1 + t2 * c1
-    fz = f_ext[2] - m * p.gravity + t0 * a2 + t1 * b2 + t2 * c2
+    fx, fy, fz = f_ext[0], f_ext[1], f_ext[2] - m * p.gravity
+    for t, (u0, u1, u2) in zip(tau, units):  # summed cable by cable, in the cables' order
+        fx += t * u0
+        fy += t * u1
+        fz += t * u2
     return (fx / m, fy / m, fz / m), tau
 
 
@@ -79,33 +96,28 @@ def plant_rhs(t: float, y, u, p: RobotParams):
     ----------
     t : float
         Time [s] (the model is autonomous; kept for the f(t, x, u, params) signature).
-    y : sequence of 12 floats
+    y : sequence of 6 + 2N floats
         State (x, v, q, qd).
-    u : sequence of 6 floats
+    u : sequence of N + 3 floats
         Inputs (zeta [N m], f_ext [N]).
     p : RobotParams
         Robot data.
 
     Returns
     -------
-    dy : list of 12 floats
+    dy : list of 6 + 2N floats
         State derivative.
-    tau : tuple of 3 floats
+    tau : tuple of N floats
         Cable tensions [N].
     """
-    r0, r1, r2 = p.r
-    J0, J1, J2 = p.inertia
-    f0, f1, f2 = p.friction
-    l0, q0 = p.l0, p.q0
-    x0, x1, x2, v0, v1, v2, y6, y7, y8, w0, w1, w2 = y
-    l_u = (l0[0] + r0 * (q0[0] - y6), l0[1] + r1 * (q0[1] - y7), l0[2] + r2 * (q0[2] - y8))
-    lu_rate = (-r0 * w0, -r1 * w1, -r2 * w2)
-    (a0, a1, a2), tau = ee_acceleration((x0, x1, x2), (v0, v1, v2), l_u, lu_rate,
-                                        (u[3], u[4], u[5]), p)
-    return [v0, v1, v2, a0, a1, a2, w0, w1, w2,
-            (u[0] - r0 * tau[0] - f0 * w0) / J0,
-            (u[1] - r1 * tau[1] - f1 * w1) / J1,
-            (u[2] - r2 * tau[2] - f2 * w2) / J2], tau
+    n = p.n
+    r, J, f_v, l0, q0 = p.r, p.inertia, p.friction, p.l0, p.q0
+    q, w = y[6:6 + n], y[6 + n:6 + 2 * n]
+    l_u = [l0[i] + r[i] * (q0[i] - q[i]) for i in range(n)]
+    lu_rate = [-r[i] * w[i] for i in range(n)]
+    accel, tau = ee_acceleration(y[0:3], y[3:6], l_u, lu_rate, u[n:n + 3], p)
+    return [y[3], y[4], y[5], *accel, *w,
+            *[(u[i] - r[i] * tau[i] - f_v[i] * w[i]) / J[i] for i in range(n)]], tau
 
 
 def rk4_step(rhs, t: float, y, h: float, u, p) -> list:
@@ -177,7 +189,7 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
 
     Parameters
     ----------
-    l_u : sequence of 3 floats
+    l_u : sequence of N floats
         Unstretched cable lengths [m].
     p : RobotParams
         Robot data.
@@ -202,7 +214,7 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     f_ext = (0.0, 0.0, 0.0) if f_ext is None else tuple(float(f) for f in f_ext)
     l_u = tuple(float(v) for v in l_u)
     tol = max(tol, 1.5e-15 * p.es)
-    x = trilaterate(p.b, l_u)
+    x = unstretched_point(p.b, l_u)
     # Start a hair below the unstretched point so that every cable is taut.
     x = (x[0], x[1], x[2] - 1e-6)
     zero = (0.0, 0.0, 0.0)
@@ -221,7 +233,45 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
                         f"(force residual {max(abs(r) for r in residual):.3e} N)")
 
 
-def strain_energy(lengths, l_u, p: RobotParams) -> tuple[float, float, float]:
+def unstretched_point(b, l_u, iterations: int = 20) -> tuple[float, float, float]:
+    """The point below the exit points where every cable is at its unstretched length.
+
+    Three cables: the lower intersection of their spheres (:func:`~.geometry.trilaterate`).
+    More: that point for the first three exit points that span a triangle, then Gauss-Newton
+    on the least-squares misfit of all N distances (cables of a consistent robot meet at one
+    point; the equilibrium's Newton iteration starts here).
+    """
+    if len(b) == 3:
+        return trilaterate(b, l_u)
+    triple = _spanning_triple(b)
+    x = trilaterate([b[i] for i in triple], [l_u[i] for i in triple])
+    for _ in range(iterations):
+        lengths, units = cable_vectors(x, b)
+        # misfit r_i = L_i - l_u,i, dL_i/dx = -u_i: solve (U^T U) dx = U^T r.
+        normal = [[sum(u[a] * u[c] for u in units) for c in range(3)] for a in range(3)]
+        rhs = [sum(u[a] * (L - lu) for u, L, lu in zip(units, lengths, l_u)) for a in range(3)]
+        try:
+            dx = solve3(normal, rhs)
+        except ZeroDivisionError:
+            break
+        x = (x[0] + dx[0], x[1] + dx[1], x[2] + dx[2])
+        if norm(dx) < 1e-14 * (1.0 + norm(x)):
+            break
+    return x
+
+
+def _spanning_triple(b) -> tuple[int, int, int]:
+    """Indices of the first three exit points that are not on one line."""
+    n = len(b)
+    for i in range(n):
+        for j in range(i + 1, n):
+            for k in range(j + 1, n):
+                if spans_a_triangle((b[i], b[j], b[k])):
+                    return i, j, k
+    raise GeometryError("the exit points are collinear: they must span a triangle")
+
+
+def strain_energy(lengths, l_u, p: RobotParams) -> tuple[float, ...]:
     """Strain energy [J] of each cable at fixed l_u, V = ES (dl - l_u ln(L / l_u)), 0 if slack.
 
     dV/dL equals the tension ES (L - l_u) / L, so V is the cable's potential when the winch
@@ -239,7 +289,8 @@ def segment_strain_energy(es: float, length: float, l_u: float) -> float:
 
 def mechanical_energy(y, zeta, f_ext, p: RobotParams) -> float:
     """Total energy [J] with constant torques and force: kinetic + gravity + strain - input work."""
-    x, v, q, qd = y[X], y[V], y[Q], y[QD]
+    layout = state_layout(p.n)
+    x, v, q, qd = y[X], y[V], y[layout.q], y[layout.qd]
     lengths, _ = cable_vectors(x, p.b)
     l_u = unstretched_length(q, p)
     kinetic = 0.5 * p.mass * dot(v, v) + 0.5 * sum(J * w * w for J, w in zip(p.inertia, qd))
@@ -251,18 +302,18 @@ def rest_state(q, p: RobotParams, f_ext=None) -> list:
     """Plant state at rest for winch angles q: EE at static equilibrium, all speeds zero."""
     q = [float(v) for v in q]
     x = static_equilibrium(unstretched_length(q, p), p, f_ext)
-    return [*x, 0.0, 0.0, 0.0, *q, 0.0, 0.0, 0.0]
+    return [*x, 0.0, 0.0, 0.0, *q, *([0.0] * len(q))]
 
 
-def holding_torques(y, p: RobotParams, f_ext=None) -> tuple[float, float, float]:
+def holding_torques(y, p: RobotParams, f_ext=None) -> tuple[float, ...]:
     """Motor torques [N m] that keep the winches of a rest state ``y`` still.
 
     At rest (q' = 0) the winch equation J q'' = zeta - r tau - f_v q' gives q'' = 0 for
     zeta = r tau, with tau the cable tensions of that state (paper eq. 7).
     """
     f_ext = (0.0, 0.0, 0.0) if f_ext is None else f_ext
-    _dy, tau = plant_rhs(0.0, y, (0.0, 0.0, 0.0, *f_ext), p)
-    return tuple(p.r[i] * tau[i] for i in range(3))
+    _dy, tau = plant_rhs(0.0, y, (*([0.0] * p.n), *f_ext), p)
+    return tuple(p.r[i] * tau[i] for i in range(p.n))
 
 
 def check_state(y, p: RobotParams) -> None:

@@ -78,8 +78,9 @@ def measured_winches(q, qd, s: SensingParams, index: int) -> tuple[tuple, tuple]
 
     Parameters
     ----------
-    q, qd : sequence of 3 floats
-        True winch angles [rad] and speeds [rad/s].
+    q, qd : sequence of N floats
+        True winch angles [rad] and speeds [rad/s]. Winch i's angle draws noise channel i and
+        its speed channel N + i.
     s : SensingParams
         Resolution and noise.
     index : int
@@ -89,10 +90,11 @@ def measured_winches(q, qd, s: SensingParams, index: int) -> tuple[tuple, tuple]
         return tuple(q), tuple(qd)
     count = 2.0 * math.pi / s.counts if s.counts else 0.0
     q_m, qd_m = [], []
-    for i in range(3):
+    n = len(q)
+    for i in range(n):
         angle = round(q[i] / count) * count if count else q[i]
         if s.q_noise:
             angle += s.q_noise * gaussian(s.seed, index, i)
         q_m.append(angle)
-        qd_m.append(qd[i] + s.qd_noise * gaussian(s.seed, index, 3 + i) if s.qd_noise else qd[i])
+        qd_m.append(qd[i] + s.qd_noise * gaussian(s.seed, index, n + i) if s.qd_noise else qd[i])
     return tuple(q_m), tuple(qd_m)
