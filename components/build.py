@@ -55,7 +55,8 @@ FMUS = {"CdprReference": "cdpr_reference", "CdprPid": "cdpr_pid", "CdprPlant": "
         "CdprEstimator": "cdpr_estimator", "CdprCablePlant": "cdpr_cable_plant"}
 DEFAULT_OUT = Path("fmus")
 #: What of this package may go into an FMU (the import graph picks from it).
-_CANDIDATES = ("__init__.py", "fmi_support.py", "pythonfmu_api.py", "cdpr_variables.py", "physics")
+_CANDIDATES = ("__init__.py", "fmi_support.py", "pythonfmu_api.py", "cdpr_variables.py", "robot_data.py",
+               "physics")
 NATIVE = HERE / "native"
 #: Written into every FMU: the fingerprint of the source it was built from.
 FINGERPRINT_MEMBER = "resources/BUILD_FINGERPRINT"
@@ -83,7 +84,8 @@ class BuildError(RuntimeError):
 
 
 def _source_files() -> list[Path]:
-    files = [HERE / f"{m}.py" for m in FMUS.values()] + [HERE / "build.py"]
+    files = [HERE / f"{m}.py" for m in FMUS.values()]
+    files += [HERE / "build.py", HERE / "fmi3_description.py"]
     files += sorted(NATIVE.glob("*.c")) + sorted(NATIVE.glob("*.h"))
     for name in _CANDIDATES:
         path = HERE / name
@@ -462,8 +464,9 @@ def variable_table(model_description: bytes, slave: tuple[str, str] | None = Non
 
     ``guid GUID``, ``slave MODULE CLASS`` (the slave the front end imports, when given),
     ``category NAME`` per log category, ``var TYPE VR CAUSALITY VARIABILITY NAME`` per
-    variable (TYPE R/I/B/S; CAUSALITY and VARIABILITY by their first letters as in
-    :data:`_CAUSALITY` and :data:`_VARIABILITY`, with FMI 2.0's defaults local and continuous),
+    variable (TYPE R/I/E/B/S, E an Integer declared as an Enumeration; CAUSALITY and
+    VARIABILITY by their first letters as in :data:`_CAUSALITY` and :data:`_VARIABILITY`, with
+    FMI 2.0's defaults local and continuous),
     and ``depends INDEX [INDEX...]`` per output whose ModelStructure lists its dependencies: the
     output's index, then those of the knowns it depends on (1-based ModelVariables indices, the
     order of the ``var`` lines). An output without such a line depends on every known.
@@ -475,7 +478,7 @@ def variable_table(model_description: bytes, slave: tuple[str, str] | None = Non
     if slave is not None:
         lines.append("slave\t" + "\t".join(slave))
     lines += [f"category\t{c.get('name')}" for c in root.iter("Category")]
-    types = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B", "String": "S"}
+    types = {"Real": "R", "Integer": "I", "Enumeration": "E", "Boolean": "B", "String": "S"}
     for sv in root.find("ModelVariables"):
         kind = next(types[child.tag] for child in sv if child.tag in types)
         lines.append("\t".join(["var", kind, sv.get("valueReference"),
@@ -808,8 +811,9 @@ def _build_one(name: str, stage: Path, out_dir: Path, fingerprint: str,
     return path
 
 
-def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) -> dict[str, Path]:
-    """Build every FMU into ``out_dir``.
+def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False,
+               fmi: str = "both") -> dict[str, Path]:
+    """Build every FMU into ``out_dir`` (FMI 2.0) and ``out_dir/fmi3`` (FMI 3.0).
 
     Parameters
     ----------
@@ -819,21 +823,33 @@ def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) ->
         Put a minimal Python runtime into each FMU (``resources/python``), so that it runs on a
         machine without Python. Needs the C front end and a shared libpython. Where the Windows
         DLL is built too, the Windows embeddable CPython goes into ``resources/python-win64``.
+    fmi : {"2", "3", "both"}
+        The FMI versions to build; FMI 3.0 needs the C front end (see
+        :mod:`components.fmi3_description`).
 
     Returns
     -------
     dict
-        FMU name -> path of the written ``.fmu`` file.
+        FMU name (``fmi3/<name>`` for FMI 3.0) -> path of the written ``.fmu`` file.
     """
+    from . import fmi3_description
+
+    try:
+        versions = fmi3_description.fmi_versions(fmi)
+    except fmi3_description.Fmi3Error as err:
+        raise BuildError(str(err)) from None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fingerprint = source_fingerprint()
     settings, why_not = compiler_settings()
+    if settings is None and versions == (3,):
+        raise BuildError(f"FMI 3.0 FMUs need the C front end, which cannot be compiled: {why_not}")
     if settings is None and embed_python:
         raise BuildError(f"--embed-python needs the C front end, which cannot be compiled: {why_not}")
     if settings is None:
         sys.stderr.write(f"warning: FMUs get pythonfmu's own binary, which runs in Python hosts "
-                         f"only and has none of the C front end's checks: {why_not}\n")
+                         f"only and has none of the C front end's checks"
+                         f"{' (and no FMI 3.0 FMUs are built)' if 3 in versions else ''}: {why_not}\n")
     windows = settings is not None and windows_compiler() is not None
     if settings is not None and not windows:
         sys.stderr.write(f"note: no binaries/win64 (the FMUs will not run in Windows hosts): no "
@@ -846,12 +862,23 @@ def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) ->
             if warnings:
                 sys.stderr.write(f"warning: the Windows front end compiled with messages:\n"
                                  f"{warnings}\n")
+        fmi2_dir = out_dir if 2 in versions else Path(tmp) / "fmi2"
         for name in FMUS:
             stage = Path(tmp) / name
             stage.mkdir()
-            built[name] = _build_one(name, stage, out_dir, fingerprint, settings, embed_python,
-                                     windows_loader)
-            logger.info("built %s", built[name])
+            fmu = _build_one(name, stage, fmi2_dir, fingerprint, settings, embed_python,
+                             windows_loader)
+            if 2 in versions:
+                built[name] = fmu
+                logger.info("built %s", fmu)
+            if 3 in versions and settings is not None:
+                fmi3 = out_dir / fmi3_description.FMI3_FOLDER / f"{name}.fmu"
+                try:
+                    built[f"{fmi3_description.FMI3_FOLDER}/{name}"] = fmi3_description.write_fmu(
+                        fmu, fmi3, VARIABLES_MEMBER, BINARY_KIND_MEMBER)
+                except fmi3_description.Fmi3Error as err:
+                    raise BuildError(str(err)) from None
+                logger.info("built %s", fmi3)
     return built
 
 
@@ -861,9 +888,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default: fmus/)")
     parser.add_argument("--embed-python", action="store_true",
                         help="put a minimal Python runtime into each FMU (runs without Python)")
+    parser.add_argument("--fmi", choices=("2", "3", "both"), default="both",
+                        help="FMI versions to build (default: both; FMI 3.0 into OUT/fmi3/)")
     args = parser.parse_args(argv)
     try:
-        built = build_fmus(args.out, embed_python=args.embed_python)
+        built = build_fmus(args.out, embed_python=args.embed_python, fmi=args.fmi)
     except BuildError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 1

@@ -36,6 +36,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "front_end.h"
 #include "model_table.h"
 #include "python_runtime.h"
 #include "slave_bridge.h"
@@ -53,13 +54,7 @@ static const char *const PHASE_NAMES[] = {"instantiated", "initialization mode",
 #define SETTABLE (IN(INSTANTIATED) | IN(INITIALIZATION) | IN(STEP_COMPLETE))
 #define STATUS_QUERIES (IN(STEP_COMPLETE) | IN(STEP_FAILED) | IN(TERMINATED))
 
-typedef enum {
-    SET_DEBUG_LOGGING, SETUP_EXPERIMENT, ENTER_INITIALIZATION, EXIT_INITIALIZATION, TERMINATE,
-    RESET, CANCEL_STEP, GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING, SET_REAL, SET_INTEGER,
-    SET_BOOLEAN, SET_STRING, GET_STATE, SET_STATE, FREE_STATE, SERIALIZED_SIZE, SERIALIZE,
-    DESERIALIZE, DO_STEP, DIRECTIONAL_DERIVATIVE, SET_INPUT_DERIVATIVES, GET_OUTPUT_DERIVATIVES,
-    GET_STATUS, GET_REAL_STATUS, GET_INTEGER_STATUS, GET_BOOLEAN_STATUS, GET_STRING_STATUS, N_CALLS
-} Call;
+/* Call: the calls of the table, in front_end.h (the FMI 3.0 face names them its own way). */
 
 /* Each call's name and the states it is allowed in. */
 static const struct {
@@ -115,6 +110,7 @@ typedef struct {
     double last_successful_time; /* the end of the last step taken (fmi2LastSuccessfulTime) */
     int logged_error; /* the slave logged a message of status fmi2Error or worse */
     struct State *states; /* the live FMU states this instance made */
+    const Face *face; /* how the messages name calls and states (NULL: FMI 2.0's names) */
 } Instance;
 
 typedef struct State {
@@ -156,16 +152,24 @@ static void relay_log(void *context, int status, const char *category, const cha
                     category ? category : "", "%s", message ? message : "");
 }
 
+static const char *call_name(const Instance *in, Call call) {
+    return in->face ? in->face->calls[call] : CALLS[call].name;
+}
+
+static fmi2Status refuse_named(Instance *in, const char *call, const char *why) {
+    host_log(in, fmi2Error, "logStatusError", "%s refused in state '%s': %s", call,
+             in->face ? in->face->phases[in->phase] : PHASE_NAMES[in->phase], why);
+    if (in->phase != FATAL) in->phase = ERROR;
+    return fmi2Error;
+}
+
 static fmi2Status refuse(Instance *in, Call call, const char *format, ...) {
     char why[2048];
     va_list args;
     va_start(args, format);
     vsnprintf(why, sizeof why, format, args);
     va_end(args);
-    host_log(in, fmi2Error, "logStatusError", "%s refused in state '%s': %s", CALLS[call].name,
-             PHASE_NAMES[in->phase], why);
-    if (in->phase != FATAL) in->phase = ERROR;
-    return fmi2Error;
+    return refuse_named(in, call_name(in, call), why);
 }
 
 /* The status of a call into the slave moves the instance to error or fatal. */
@@ -180,7 +184,8 @@ static fmi2Status called(Instance *in, int ok) { return after(in, ok ? fmi2OK : 
 
 static int allowed(Instance *in, Call call) {
     if (CALLS[call].phases & IN(in->phase)) return 1;
-    refuse(in, call, "not allowed in this state (FMI 2.0 section 4.2.4)");
+    refuse(in, call, "not allowed in this state (%s)",
+           in->face ? in->face->state_machine : "FMI 2.0 section 4.2.4");
     return 0;
 }
 
@@ -822,7 +827,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
  * fmi2LastSuccessfulTime and fmi2Terminated have an answer; other kinds get fmi2Discard. */
 static fmi2Status no_status(Instance *in, Call call, fmi2StatusKind kind) {
     host_log(in, fmi2Discard, "logStatusDiscard", "%s: status kind %d is not provided",
-             CALLS[call].name, (int)kind);
+             call_name(in, call), (int)kind);
     return fmi2Discard;
 }
 
@@ -858,3 +863,25 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
     STATUS_QUERY(GET_STRING_STATUS);
     return no_status(in, GET_STRING_STATUS, s);
 }
+
+/* --- what the FMI 3.0 face uses (front_end.h) ------------------------------------------------ */
+void front_end_set_face(void *instance, const Face *face) { ((Instance *)instance)->face = face; }
+
+int front_end_refuse(void *instance, const char *call, const char *why) {
+    return instance ? refuse_named((Instance *)instance, call, why) : fmi2Error;
+}
+
+double front_end_last_successful_time(const void *instance) {
+    return ((const Instance *)instance)->last_successful_time;
+}
+
+void *front_end_environment(const void *instance) {
+    return ((const Instance *)instance)->host.componentEnvironment;
+}
+
+const Variable *front_end_variable(const void *instance, int type, unsigned vr) {
+    const Variable *other;
+    return model_find(&((const Instance *)instance)->model, type, vr, &other);
+}
+
+const Model *front_end_model(const void *instance) { return &((const Instance *)instance)->model; }

@@ -15,7 +15,8 @@ const char *type_name(int type) { return type >= 0 && type < N_TYPES ? TYPE_NAME
 static int type_of_letter(char letter) {
     switch (letter) {
     case 'R': return TYPE_REAL;
-    case 'I': return TYPE_INTEGER;
+    case 'I':
+    case 'E': return TYPE_INTEGER;
     case 'B': return TYPE_BOOLEAN;
     default: return TYPE_STRING;
     }
@@ -43,6 +44,7 @@ static int add_variable(Model *m, size_t *capacity, char *fields[6]) {
     v->causality = fields[3][0];
     v->variability = fields[4][0];
     v->slot = m->n_of_type[v->type]++;
+    v->enumeration = fields[1][0] == 'E';
     v->deps = NULL;
     v->n_deps = 0;
     v->all_knowns = 1;
@@ -89,6 +91,9 @@ static int read_line(Model *m, char *line, size_t *capacity) {
     } else if (n == 3 && strcmp(fields[0], "slave") == 0) {
         snprintf(m->slave_module, sizeof m->slave_module, "%s", fields[1]);
         snprintf(m->slave_class, sizeof m->slave_class, "%s", fields[2]);
+    } else if (n == 2 && strcmp(fields[0], "independent") == 0) {
+        m->has_independent = 1;
+        m->independent_vr = (fmi2ValueReference)strtoul(fields[1], NULL, 10);
     } else if (n == 2 && strcmp(fields[0], "category") == 0) {
         return add_category(m, fields[1]);
     } else if (n == 6 && strcmp(fields[0], "var") == 0) {

@@ -18,6 +18,7 @@ typedef struct {
     char variability; /* c constant, f fixed, t tunable, d discrete, n continuous */
     fmi2ValueReference vr;
     size_t slot;      /* position among the variables of its type (the value arrays' index) */
+    int enumeration;  /* an Integer declared as an Enumeration (type letter E) */
     char *name;
     /* An output's dependencies (ModelStructure/Outputs): indices into Model.vars of the knowns
      * it depends on; all_knowns when the model description lists none (FMI 2.0: every known). */
@@ -36,6 +37,10 @@ typedef struct {
     char **categories;
     size_t n_categories;
     int loaded; /* 1 once the whole table was read */
+    /* "independent VR": the independent variable (time) that an FMI 3.0 description declares;
+     * the front end serves it itself (the slave has no such variable). */
+    int has_independent;
+    fmi2ValueReference independent_vr;
     /* Per type: value reference -> index into vars + 1 (0: none), when the largest value
      * reference is small enough for a direct table; else a linear search. */
     unsigned *index[N_TYPES];

@@ -16,7 +16,7 @@ logger = logging.getLogger("orchestrator")
 def _build(args) -> int:
     from components.build import BuildError, build_fmus
     try:
-        built = build_fmus(args.out, embed_python=args.embed_python)
+        built = build_fmus(args.out, embed_python=args.embed_python, fmi=args.fmi)
     except BuildError as exc:
         raise CosimError(str(exc)) from None
     for path in built.values():
@@ -263,6 +263,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="put a minimal Python runtime (this Python's libpython and the standard "
                         "library modules the FMUs import) into each FMU, so that it runs on a "
                         "Linux x86-64 machine with no Python installed (about 3 MB per FMU)")
+    p.add_argument("--fmi", choices=("2", "3", "both"), default="both",
+                   help="the FMI versions to build: FMI 2.0 FMUs into OUT, FMI 3.0 FMUs into "
+                        "OUT/fmi3 (default: both)")
     p.set_defaults(func=_build)
 
     p = sub.add_parser("run", help="run one scenario file",
