@@ -20,7 +20,6 @@ from __future__ import annotations
 import io
 import zipfile
 from pathlib import Path
-from xml.dom import minidom
 from xml.etree import ElementTree
 from xml.etree.ElementTree import Element, SubElement
 
@@ -170,8 +169,10 @@ def model_description(fmi2_xml: bytes) -> bytes:
             if unknown.get("dependenciesKind") is not None:
                 attrib["dependenciesKind"] = unknown.get("dependenciesKind")
             SubElement(structure, tag, attrib)
-    text = ElementTree.tostring(root, encoding="unicode")
-    return minidom.parseString(text).toprettyxml(indent="  ", encoding="UTF-8")
+    for element in root.iter():  # the FMI 2.0 layout of copied elements goes
+        element.text = element.tail = None
+    ElementTree.indent(root, "  ")
+    return ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
 def variable_table(fmi2_table: str, fmi3_xml: bytes) -> str:
