@@ -210,7 +210,8 @@ class VariableTable:
              variability: str | None = None) -> list:
         """Register Real variables ``name``, ``name[i]`` or ``name[i,j]`` and return their list.
 
-        ``description`` may use ``{i}``, ``{j}`` (1-based) and ``{axis}`` (x, y, z).
+        ``description`` may use ``{i}``, ``{j}`` (1-based) and, when the last dimension has 3
+        elements, ``{axis}`` (x, y, z).
         """
         shape = (shape,) if isinstance(shape, int) else tuple(shape)
         size = 1
@@ -228,7 +229,7 @@ class VariableTable:
                 causality, "continuous")
         for full, k, idx in _index_names(name, shape):
             fields = {"i": idx[0] + 1 if idx else "", "j": idx[1] + 1 if len(idx) > 1 else "",
-                      "axis": AXES[idx[-1]] if idx else ""}
+                      "axis": AXES[idx[-1]] if idx and shape[-1] == len(AXES) else ""}
             var = Real(full, causality=CAUSALITY[causality],
                        variability=getattr(Fmi2Variability, variability),
                        description=description.format(**fields),

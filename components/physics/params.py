@@ -103,9 +103,9 @@ class RobotParams:
     mass: float = DEFAULT_MASS
     gravity: float = DEFAULT_GRAVITY
     es: float = cable_stiffness_product(DEFAULT_YOUNG_MODULUS, DEFAULT_CABLE_DIAMETER)
-    r: tuple = (DEFAULT_DRUM_RADIUS,) * 3
-    inertia: tuple = (DEFAULT_WINCH_INERTIA,) * 3
-    friction: tuple = (DEFAULT_VISCOUS_FRICTION,) * 3
+    r: tuple = DEFAULT_DRUM_RADIUS
+    inertia: tuple = DEFAULT_WINCH_INERTIA
+    friction: tuple = DEFAULT_VISCOUS_FRICTION
     damping: float = DEFAULT_CABLE_DAMPING
     l0: tuple = 0.0
     q0: tuple = 0.0
@@ -249,10 +249,10 @@ class PidGains:
         Torque limit |zeta_m| <= limit [N m]; ``inf`` disables it.
     """
 
-    kp: tuple = (PAPER_GAINS["rigid"][0],) * 3
-    ki: tuple = (PAPER_GAINS["rigid"][1],) * 3
-    kd: tuple = (PAPER_GAINS["rigid"][2],) * 3
-    limit: tuple = (math.inf,) * 3
+    kp: tuple = PAPER_GAINS["rigid"][0]
+    ki: tuple = PAPER_GAINS["rigid"][1]
+    kd: tuple = PAPER_GAINS["rigid"][2]
+    limit: tuple = math.inf
 
     def __post_init__(self):
         names = ("kp", "ki", "kd", "limit")

@@ -217,18 +217,39 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     x = unstretched_point(p.b, l_u)
     # Start a hair below the unstretched point so that every cable is taut.
     x = (x[0], x[1], x[2] - 1e-6)
-    zero = (0.0, 0.0, 0.0)
-    residual = (math.inf,) * 3
+    redundant = p.n > 3
+    if redundant:  # N unstretched lengths need not meet at one point: go down until all pull
+        x = _lowered_until_taut(x, l_u, p)
+
+    def residual_at(at):
+        accel, _tau = ee_acceleration(at, (0.0, 0.0, 0.0), l_u, (0.0, 0.0, 0.0), f_ext, p)
+        return tuple(p.mass * a for a in accel)
+
+    residual = residual_at(x)
     for _ in range(max_iter):
-        accel, _tau = ee_acceleration(x, zero, l_u, zero, f_ext, p)
-        residual = tuple(p.mass * a for a in accel)
-        if max(abs(r) for r in residual) < tol:
+        size = max(abs(r) for r in residual)
+        if size < tol:
             return x
         try:
             dx = solve3(ee_stiffness(x, l_u, p), residual)
         except ZeroDivisionError:
             break
-        x = tuple(x[k] + dx[k] for k in range(3))
+        if not redundant:  # three cables: plain Newton (the start lies just above the solution)
+            x = tuple(x[k] + dx[k] for k in range(3))
+            residual = residual_at(x)
+            continue
+        # More cables: Newton with step halving, so that a cable going slack or taut between
+        # two iterates cannot throw the iteration off.
+        step = 1.0
+        while step > 1e-9:
+            trial = tuple(x[k] + step * dx[k] for k in range(3))
+            trial_residual = residual_at(trial)
+            if max(abs(r) for r in trial_residual) < size:
+                break
+            step *= 0.5
+        else:
+            break
+        x, residual = trial, trial_residual
     raise GeometryError(f"no static equilibrium found for unstretched lengths {list(l_u)} m "
                         f"(force residual {max(abs(r) for r in residual):.3e} N)")
 
@@ -257,6 +278,20 @@ def unstretched_point(b, l_u, iterations: int = 20) -> tuple[float, float, float
         x = (x[0] + dx[0], x[1] + dx[1], x[2] + dx[2])
         if norm(dx) < 1e-14 * (1.0 + norm(x)):
             break
+    return x
+
+
+def _lowered_until_taut(x, l_u, p: RobotParams, doublings: int = 60):
+    """``x`` moved down (in steps that double from 1 um) until every cable is longer than its
+    unstretched length, so that every cable pulls at the start of the equilibrium's Newton
+    iteration."""
+    drop = 1e-6
+    for _ in range(doublings):
+        lengths, _ = cable_vectors(x, p.b)
+        if all(L > lu for L, lu in zip(lengths, l_u)):
+            return x
+        x = (x[0], x[1], x[2] - drop)
+        drop *= 2.0
     return x
 
 
