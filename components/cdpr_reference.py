@@ -26,28 +26,30 @@ of the rigid-model tension, tau_rg = m tau_per_kg + tau_wrench, the estimator re
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from .cdpr_variables import CdprSlave, declare_gains, declare_robot_parameters, robot_from_table
-from .fmi_support import Enumeration, FmuInputError, StepRefused
+from .fmi_support import Enumeration, StepRefused, _Meta
 from .physics import params as defaults
 from .physics.params import HelixParams, PidGains, all_finite
 from .physics import reference
 from .physics.geometry import GeometryError, cable_vectors
+from .physics.tension import DISTRIBUTION_METHODS
 from .physics.trajectory import start_point
+from .pythonfmu_api import Boolean, Fmi2Causality, Fmi2Status, Fmi2Variability
+from .robot_data import ROBOT
 
 _DEFAULT_HELIX = HelixParams()
-_MODEL_TEXT = {
-    "rigid": "rigid model: q_ref = q_rg (paper §2.1)",
-    "elasto_static": "elasto-static model: q_ref = q_rg + dl_es / r (paper eqs. 5-6)",
-    "elasto_dynamic": "elasto-dynamic model, closed-loop predictor: a copy of the plant and "
-                      "of the PID, driven by zeta_rg, predicts x_ed (paper eqs. 7-9)",
-    "elasto_dynamic_open_loop": "elasto-dynamic model, open loop: the EE on elastic cables "
-                                "whose unstretched lengths follow the rigid model (eqs. 7-9 "
-                                "read literally)",
-}
-#: The reference models, in the order of the values physics.reference takes.
+#: The reference models, in the order of the values physics.reference takes (its registry).
 REFERENCE_MODEL = Enumeration("ReferenceModel", "reference model of paper §2",
-                              tuple((name, _MODEL_TEXT[name]) for name in reference.REFERENCE_MODELS))
+                              tuple((name, cls.description) for name, cls in reference.MODELS.items()))
+#: The tension distributions of a redundant robot (physics.tension's registry).
+TENSION_METHOD = Enumeration("TensionMethod", "tension distribution of a redundant robot",
+                             tuple((name, entry.description)
+                                   for name, entry in DISTRIBUTION_METHODS.items()))
+#: A t_max at or above this value [N] means no upper bound (inf), which a model description
+#: cannot hold as a start value.
+NO_UPPER_BOUND = 1e30
 
 
 class CdprReference(CdprSlave):
@@ -59,23 +61,32 @@ class CdprReference(CdprSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         t = self.table
+        n = self.n_cables
         self.x_rg = t.real("x_rg", 3, "output", "m", "desired EE position x_rg, coordinate {axis}")
         self.v_rg = t.real("v_rg", 3, "output", "m/s", "desired EE velocity, coordinate {axis}")
-        self.zeta_rg = t.real("zeta_rg", 3, "output", "N.m",
+        self.zeta_rg = t.real("zeta_rg", n, "output", "N.m",
                               "feed-forward motor torque zeta_rg = r tau_rg of winch {i} (eq. 2); "
                               "with winch_feedforward, r tau_rg + J qdd_ref + f_v qd_ref")
-        self.tau_rg = t.real("tau_rg", 3, "output", "N", "rigid-model tension tau_rg of cable {i} (eq. 2)")
-        self.q_ref = t.real("q_ref", 3, "output", "rad", "reference angle q_ref of winch {i}")
-        self.qd_ref = t.real("qd_ref", 3, "output", "rad/s", "rate of the reference angle of winch {i}")
-        self.tau_per_kg = t.real("tau_per_kg", 3, "output", "N/kg",
-                                 "rigid-model tension of cable {i} per kg of payload, "
-                                 "W^-1 (a_rg + g e_z)")
-        self.tau_wrench = t.real("tau_wrench", 3, "output", "N",
+        self.tau_rg = t.real("tau_rg", n, "output", "N", "rigid-model tension tau_rg of cable {i} "
+                             "(eq. 2; N > 3: from the tension distribution)")
+        self.q_ref = t.real("q_ref", n, "output", "rad", "reference angle q_ref of winch {i}")
+        self.qd_ref = t.real("qd_ref", n, "output", "rad/s", "rate of the reference angle of winch {i}")
+        if n == 3:
+            per_kg, wrench, gain = "W^-1 (a_rg + g e_z)", "-W^-1 w_e", "M = W^-1 W^-T"
+        else:
+            per_kg, wrench, gain = ("P (a_rg + g e_z), P = dtau/dw of the distribution",
+                                    "tau_rg - m tau_per_kg", "M = P (W^+)^T")
+        self.tau_per_kg = t.real("tau_per_kg", n, "output", "N/kg",
+                                 "rigid-model tension of cable {i} per kg of payload, " + per_kg)
+        self.tau_wrench = t.real("tau_wrench", n, "output", "N",
                                  "rigid-model tension of cable {i} that balances the external "
-                                 "force, -W^-1 w_e")
-        self.accel_gain = t.real("tau_accel_gain", (3, 3), "output", "1",
-                                 "M = W^-1 W^-T at x_rg, row {i}, column {j}: the tension per "
+                                 "force, " + wrench)
+        self.accel_gain = t.real("tau_accel_gain", (n, n), "output", "1",
+                                 gain + " at x_rg, row {i}, column {j}: the tension per "
                                  "kg of cable {i} for a unit acceleration of cable {j}'s length")
+        self.feasible = self._declare_boolean_output(
+            "tensions_feasible", "whether the tension distribution found tensions within "
+            "[t_min, t_max] (always true for N = 3 unless a bound is violated)")
         self._declare_estimate_inputs(t)
         self.x_model = t.real("x_model", 3, "output", "m",
                               "EE position the reference model expects (x_ed for the "
@@ -101,6 +112,17 @@ class CdprReference(CdprSlave):
         self.f_ext = t.real("f_ext", 3, "parameter", "N",
                             "external force w_e on the EE assumed by the feed-forward, along {axis}")
         declare_robot_parameters(t)
+        self.tension_method = t.enumeration(
+            "tension_method", TENSION_METHOD, "tension distribution of the rigid model for a "
+            "redundant robot (N > 3): qp (bounded minimum norm), icf (Pott's improved closed "
+            "form) or cf (closed form); for N = 3 the tensions are unique and it changes nothing",
+            start="qp")
+        self.t_min = t.real("t_min", n, "parameter", "N", "lower tension bound t_min of cable {i} "
+                            "kept by the tension distribution", start=ROBOT["t_min"], low=0.0)
+        self.t_max = t.real("t_max", n, "parameter", "N", "upper tension bound t_max of cable {i} "
+                            f"kept by the tension distribution; {NO_UPPER_BOUND:g} or more means "
+                            "none (inf)", low=0.0,
+                            start=[v if math.isfinite(v) else NO_UPPER_BOUND for v in ROBOT["t_max"]])
         self.kp, self.ki, self.kd = declare_gains(t, "predictor ")
         self.h_max = t.real("h_max", (), "parameter", "s", "largest internal RK4 step of the predictors",
                             start=1e-3, low=1e-9)
@@ -109,12 +131,23 @@ class CdprReference(CdprSlave):
                                start=1e3, low=1.0)
         self.tau_min = t.real("tau_min", (), "parameter", "N",
                               "smallest accepted rigid-model cable tension", start=0.0, low=0.0)
-        self.l0 = t.real("l0", 3, "calculatedParameter", "m",
+        self.l0 = t.real("l0", n, "calculatedParameter", "m",
                          "cable length l0 of cable {i} at the trajectory start, where q = 0 (homing)")
         self._declare_initial_dependencies()
-        self._z: list = []
-        self._params: reference.ReferenceParams | None = None
+        self._state: reference.ReferenceState | None = None
         self._ff: reference.FeedForward | None = None  # feed-forward at self._time (derived)
+        self._was_feasible = True
+
+    def _declare_boolean_output(self, name, description) -> list:
+        """A Boolean output (the table declares Reals and fixed parameters only)."""
+        t = self.table
+        arr = [True]
+        t.arrays[name], t.shapes[name] = arr, ()
+        self.register_variable(Boolean(name, causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete,
+                                       description=description, getter=lambda: arr[0]))
+        t.meta[name] = _Meta(None, None, None, "output")
+        return arr
 
     def _declare_estimate_inputs(self, t):
         self.use_estimates = t.boolean("use_estimates", "take the payload mass and the winch "
@@ -123,10 +156,10 @@ class CdprReference(CdprSlave):
                                        start=False)
         self.m_hat = t.real("m_hat", (), "input", "kg", "estimated payload mass, used with "
                             "use_estimates", start=defaults.DEFAULT_MASS, low=1e-9)
-        self.J_hat = t.real("J_hat", 3, "input", "kg.m2", "estimated inertia of winch {i}, "
+        self.J_hat = t.real("J_hat", self.n_cables, "input", "kg.m2", "estimated inertia of winch {i}, "
                             "used with use_estimates", start=defaults.DEFAULT_WINCH_INERTIA,
                             low=1e-12)
-        self.f_v_hat = t.real("f_v_hat", 3, "input", "N.m.s/rad", "estimated viscous friction "
+        self.f_v_hat = t.real("f_v_hat", self.n_cables, "input", "N.m.s/rad", "estimated viscous friction "
                               "of winch {i}, used with use_estimates",
                               start=defaults.DEFAULT_VISCOUS_FRICTION, low=0.0)
         self._estimates: tuple | None = None  # the estimates self._params holds
@@ -156,76 +189,96 @@ class CdprReference(CdprSlave):
         t.depends_initially(["x_model"], [*helix, *elastic, "q0"])
         t.depends_initially(["zeta_rg"], [*helix, *elastic, "q0", "J", "f_v", "c_damp",
                                           "winch_feedforward"])
+        # A redundant robot's tensions come from the distribution within the bounds.
+        bounds = ["t_min", "t_max", "tension_method"] if self.n_cables > 3 else []
+        for name in ("tau_rg", "tau_per_kg", "tau_wrench", "tau_accel_gain", "q_ref", "qd_ref",
+                     "x_model", "zeta_rg"):
+            if bounds:
+                t.depends_initially([name], bounds)
+        t.depends_initially(["tensions_feasible"], [*helix, *loads, "t_min", "t_max",
+                                                    "tension_method"])
 
-    def _build_params(self) -> reference.ReferenceParams:
-        problems = self.table.bound_problems()
-        if problems:
-            raise FmuInputError("; ".join(problems))
+    def _model_parameters(self) -> reference.ReferenceParams:
         helix = HelixParams(a=[a[0] for a in self.a], radius=self.radius[0],
                               pitch=self.pitch[0], centre=[b[0] for b in self.beta],
                               duration=self.t_sim[0])
         self.l0[:] = cable_vectors(start_point(helix), self.table.value("b"))[0]
-        params = reference.ReferenceParams(
-            robot=robot_from_table(self.table, tuple(self.l0)), helix=helix,
-            gains=PidGains(kp=self.kp, ki=self.ki, kd=self.kd),
+        robot = dataclasses.replace(
+            robot_from_table(self.table, tuple(self.l0)), t_min=tuple(self.t_min),
+            t_max=tuple(v if v < NO_UPPER_BOUND else math.inf for v in self.t_max))
+        return reference.ReferenceParams(
+            robot=robot, helix=helix, gains=PidGains(kp=self.kp, ki=self.ki, kd=self.kd),
             f_ext=self.f_ext, h_max=self.h_max[0], cond_max=self.cond_max[0],
-            tau_min=self.tau_min[0], winch_feedforward=self.winch_ff[0])
-        problems = params.problems()
-        if problems:
-            raise FmuInputError("; ".join(problems))
-        return params
+            tau_min=self.tau_min[0], winch_feedforward=self.winch_ff[0],
+            tension_method=TENSION_METHOD.items[self.tension_method[0]][0])
 
     def _with_estimates(self) -> reference.ReferenceParams:
         """The parameters with the estimates of the inputs (with use_estimates)."""
         estimates = (self.m_hat[0], *self.J_hat, *self.f_v_hat)
         if estimates == self._estimates:
             return self._params
+        n = self.n_cables
         robot = dataclasses.replace(self._params.robot, mass=estimates[0],
-                                    inertia=estimates[1:4], friction=estimates[4:7])
+                                    inertia=estimates[1:1 + n], friction=estimates[1 + n:])
         problems = robot.problems()
         if problems:
             raise StepRefused("the estimates are out of range: " + "; ".join(problems))
         self._estimates = estimates
         return dataclasses.replace(self._params, robot=robot)
 
-    def _initialize(self):
+    def _model(self) -> reference.ReferenceModel:
+        return reference.model_class(self.model[0])(self._params)
+
+    def _start(self):
         self._estimates = None
-        self._params = self._build_params()
-        self._z = reference.initial_model_state(self.model[0], self._params, self._time)
-        self._ff = self._publish(self._time, self._z)
+        self._was_feasible = True
+        self._state = self._model().initial_state(t0=self._time)
+        self._ff = None
 
     def _step(self, current_time, step_size):
         if self.use_estimates[0]:
             self._params = self._with_estimates()
+        model = self._model()
         try:
-            z = reference.step_model_state(self.model[0], current_time, self._z, step_size,
-                                         self._params, self._ff)
-            ff = self._publish(current_time + step_size, z)
+            state = model.advance(self._state, current_time, step_size, ff=self._ff)
+            state = state._replace(time=current_time + step_size)
+            outputs = self._outputs(model, state)
         except (reference.ReferenceModelError, GeometryError, ValueError) as exc:
             raise StepRefused(str(exc)) from None
-        self._z, self._ff = z, ff
+        self._state = state
+        self._write(outputs)
 
-    def _internal(self):
-        return {"z": self._z}
+    def _save(self):
+        return {"z": list(self._state.internal), "time": self._state.time}
 
-    def _restore(self, internal):
-        self._z = list(internal["z"])
+    def _load(self, saved):
+        self._state = reference.ReferenceState(float(saved["time"]), list(saved["z"]))
         self._estimates = None
-        self._params = self._build_params() if self.ready else None
         self._ff = None
 
-    def _publish(self, time, z) -> reference.FeedForward:
-        """Compute the outputs at ``time`` from state ``z``; nothing is written on failure."""
-        p = self._params
-        ff = reference.feed_forward(time, p)
-        q_ref, qd_ref, x_model = reference.reference_outputs(self.model[0], ff, z, p.robot)
-        zeta = reference.feedforward_torque(self.model[0], ff, z, p, qd_ref)
+    def _publish(self):
+        self._write(self._outputs(self._model(), self._state))
+
+    def _outputs(self, model, state) -> dict:
+        """The outputs at ``state``; an error (and nothing written) when they are not finite."""
+        out = model.outputs(state)
+        q_ref, qd_ref, x_model, zeta = out["q_ref"], out["qd_ref"], out["x_model"], out["zeta_rg"]
         if not all_finite((*q_ref, *qd_ref, *x_model, *zeta)):
             raise reference.ReferenceModelError(
-                f"t = {time:.6g} s: the reference model diverged (x_model = {list(x_model)} m)")
-        self.x_rg[:], self.v_rg[:] = ff.x, ff.v
-        self.zeta_rg[:], self.tau_rg[:] = zeta, ff.tau
-        self.tau_per_kg[:], self.tau_wrench[:] = ff.tau_per_kg, ff.tau_wrench
-        self.accel_gain[:] = [v for row in ff.accel_gain for v in row]
-        self.q_ref[:], self.qd_ref[:], self.x_model[:] = q_ref, qd_ref, x_model
-        return ff
+                f"t = {state.time:.6g} s: the reference model diverged (x_model = {list(x_model)} m)")
+        return out
+
+    def _write(self, out) -> None:
+        ff = out["feed_forward"]
+        self.x_rg[:], self.v_rg[:] = out["x_rg"], out["v_rg"]
+        self.zeta_rg[:], self.tau_rg[:] = out["zeta_rg"], out["tau_rg"]
+        self.tau_per_kg[:], self.tau_wrench[:] = out["tau_per_kg"], out["tau_wrench"]
+        self.accel_gain[:] = out["tau_accel_gain"]
+        self.q_ref[:], self.qd_ref[:], self.x_model[:] = out["q_ref"], out["qd_ref"], out["x_model"]
+        self.feasible[0] = ff.feasible
+        if not ff.feasible and self._was_feasible:
+            self.log(f"{self.instance_name}: t = {ff.t:.6g} s: the tension distribution "
+                     f"{self._params.tension_method} found no tensions within [t_min, t_max]: "
+                     f"{ff.message}", Fmi2Status.warning)
+        self._was_feasible = ff.feasible
+        self._ff = ff

@@ -298,7 +298,10 @@ def test_pid_state_includes_the_integral():
 # --- declared initial dependencies ------------------------------------------------------------
 def _initial_unknowns(slave) -> dict:
     """Every initial unknown, read in initialization mode (each has a declaration)."""
-    return {name: get(slave, name) for name in slave.table.initial_knowns}
+    booleans = {v.name: v.value_reference for v in slave.vars.values()
+                if type(v).__name__ == "Boolean"}
+    return {name: (slave.get_boolean([booleans[name]])[0] if name in booleans else get(slave, name))
+            for name in slave.table.initial_knowns}
 
 
 def _other_value(slave, name):

@@ -96,8 +96,13 @@ def robot4(order=range(4), **kw):
                        l0=l0, **kw)
 
 
+def gains4(gains):
+    # limit given: PidGains' default limit has 3 elements (params.py)
+    return PidGains(*[[g] * 4 for g in gains], limit=math.inf)
+
+
 def rp4(method, order=range(4), **kw):
-    return reference.ReferenceParams(robot=robot4(order), gains=PidGains(*[[g] * 4 for g in (3.0, 1.5, 1.5)]),
+    return reference.ReferenceParams(robot=robot4(order), gains=gains4((3.0, 1.5, 1.5)),
                                      tension_method=method, **kw)
 
 
@@ -175,7 +180,7 @@ def test_permuting_cables_permutes_the_reference(method):
 
 
 def test_infeasible_distribution_is_reported():
-    rp = reference.ReferenceParams(robot=robot4(), gains=PidGains(*[[1.0] * 4] * 3),
+    rp = reference.ReferenceParams(robot=robot4(), gains=gains4((1.0, 1.0, 1.0)),
                                    tension_method="cf", f_ext=(0.0, 0.0, 0.0))
     heavy = dataclass_replace(rp, robot=dataclass_replace(rp.robot, t_max=(60.0,) * 4))
     ff = reference.feed_forward(0.0, heavy)
@@ -196,7 +201,7 @@ def _rms_error(result):
 @pytest.mark.parametrize("name", reference.REFERENCE_MODELS)
 def test_four_cable_loop_tracks(name):
     gains = reference.MODELS[name].gains
-    res = simulate(name, robot4(), HelixParams(), PidGains(*[[g] * 4 for g in gains]),
+    res = simulate(name, robot4(), HelixParams(), gains4(gains),
                    stop_time=2.0)
     rms = _rms_error(res)
     print(f"{name}: RMS ||x - x_rg|| over 2 s = {rms:.4f} mm")

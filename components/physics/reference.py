@@ -815,8 +815,8 @@ def reference_outputs(model: int, ff: FeedForward, z, p: RobotParams) -> tuple[t
         EE position the reference model expects [m] (x_rg for the static models, x_ed for
         the elasto-dynamic ones).
     """
-    return model_class(model)(ReferenceParams(robot=p, gains=PidGains(*([0.0] * p.n,) * 3)
-                                              )).reference(ff, z)
+    gains = PidGains(0.0, 0.0, 0.0, (math.inf,) * p.n)
+    return model_class(model)(ReferenceParams(robot=p, gains=gains)).reference(ff, z)
 
 
 def reference_acceleration(model: int, ff: FeedForward, z, rp: ReferenceParams) -> tuple:
