@@ -13,13 +13,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
+from components.physics.reference import MODELS  # noqa: E402
+
 from .results import Results, position_error  # noqa: E402
 
-LABELS = {"rigid": "rigid", "elasto_static": "elasto-static",
-          "elasto_dynamic": "elasto-dynamic (predictor)",
-          "elasto_dynamic_open_loop": "elasto-dynamic (open-loop)",
-          "elasto_static_winch_ff": "elasto-static + winch ff",
-          "elasto_dynamic_winch_ff": "elasto-dynamic (predictor) + winch ff"}
+#: Figure labels: the reference models' own (physics.reference's registry), then the strategies
+#: beyond the paper.
+LABELS = {**{name: cls.label for name, cls in MODELS.items()},
+          "elasto_static_winch_ff": f"{MODELS['elasto_static'].label} + winch ff",
+          "elasto_dynamic_winch_ff": f"{MODELS['elasto_dynamic'].label} + winch ff"}
 COLOURS = {"rigid": "tab:blue", "elasto_static": "tab:green", "elasto_dynamic": "tab:red",
            "elasto_dynamic_open_loop": "tab:orange", "elasto_static_winch_ff": "tab:olive",
            "elasto_dynamic_winch_ff": "tab:purple"}

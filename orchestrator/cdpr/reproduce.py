@@ -17,6 +17,7 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from components.physics.params import DEFAULT_EXIT_POINTS
+from components.physics.reference import MODELS
 
 from . import plotting
 from ..core.child import python_module
@@ -39,15 +40,12 @@ ALL_STRATEGIES = STRATEGIES + BEYOND
 #: the figures), and all its folder may hold besides its FMUs.
 REPRODUCE_FILES = (*ALL_STRATEGIES, "table.md", "summary.json", "path_3d.png", "error_norm.png",
                    "error_z.png", "rms_bars.png")
-#: Paper Fig. 4 / §3.3 (RMS of ||delta p|| in mm; the paper gives no RMS delta z values).
-PAPER = {"rigid": {"rms_norm_mm": 8.27}, "elasto_static": {"rms_norm_mm": 1.41},
-         "elasto_dynamic": {"rms_norm_mm": 0.31}}
+#: Paper Fig. 4 / §3.3 (RMS of ||delta p|| in mm; the paper gives no RMS delta z values), from
+#: the reference models' registry.
+PAPER = {name: dict(cls.paper) for name, cls in MODELS.items() if cls.paper}
 #: An independent implementation with the same defaults and set-up (docs/model.md,
 #: "Independent numbers"): RMS of ||delta p|| and of delta z in mm.
-INDEPENDENT = {"rigid": {"rms_norm_mm": 8.56, "rms_z_mm": 8.17},
-               "elasto_static": {"rms_norm_mm": 1.43, "rms_z_mm": 0.16},
-               "elasto_dynamic": {"rms_norm_mm": 0.46, "rms_z_mm": 0.08},
-               "elasto_dynamic_open_loop": {"rms_norm_mm": 2.12, "rms_z_mm": 0.25}}
+INDEPENDENT = {name: dict(cls.independent) for name, cls in MODELS.items() if cls.independent}
 
 
 def paper_scenario_dir() -> Path:
