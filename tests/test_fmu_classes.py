@@ -268,7 +268,7 @@ def test_the_predictors_start_at_the_start_time():
 def test_an_unexpected_exception_never_leaves_the_slave():
     """pythonfmu turns an escaping exception into fmi2Fatal and may crash the host later."""
     plant = initialized_plant()
-    plant._params = None  # sabotage: the next step hits a Python error inside the physics
+    plant._model.params = None  # sabotage: the next step hits a Python error inside the physics
     assert plant.do_step(0.0, 1e-3) is False
     assert plant.failure and "do_step failed" in plant.failure
     assert plant.do_step(0.0, 1e-3) is False  # and it stays refused, with the reason

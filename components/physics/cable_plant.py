@@ -22,8 +22,9 @@ The axial modes of a chain are stiff (up to 2 sqrt(ES / (l m_n)), tens of krad/s
 paper's 1 mm cables at N = 8, and unbounded as mu -> 0): the state is advanced by a two-stage,
 second-order, L-stable singly diagonally implicit Runge-Kutta method (SDIRK2, :func:`step`),
 so no substep is needed for stability at any N or mu. Each stage is a Newton solve: the Jacobian is block-tridiagonal along each cable, bordered by the EE and the winches,
-and is solved cable by cable (block Thomas) and then for the six border unknowns.
-Everything runs on plain floats, standard library only.
+and is solved cable by cable (block Thomas) and then for the 3 + n border unknowns (EE
+position, n winch angles) of a robot with n >= 3 cables. :class:`CablePlantModel` is the model
+(:mod:`.model`) a slave runs. Everything runs on plain floats, standard library only.
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ from typing import NamedTuple
 
 from . import plant
 from .geometry import GeometryError
+from .model import Model
 from .params import RobotParams, all_finite
 
 #: Allowed numbers of lumped masses per cable.
@@ -81,11 +83,12 @@ class CableState(NamedTuple):
 
     Attributes
     ----------
-    y : list of 12 floats
-        EE position, EE velocity, winch angles, winch speeds (the layout of :mod:`.plant`).
-    nodes : list of 3 lists of N 3-tuples
+    y : list of 6 + 2 n floats
+        EE position, EE velocity, winch angles, winch speeds (the layout of :mod:`.plant` for
+        n cables, :func:`.plant.state_layout`).
+    nodes : list of n lists of N 3-tuples
         Node positions P_1 .. P_N of each cable [m].
-    node_v : list of 3 lists of N 3-tuples
+    node_v : list of n lists of N 3-tuples
         Node velocities [m/s].
     """
 
@@ -196,7 +199,7 @@ class _Stage:
     """One implicit solve: x = xhat + g v, v = vhat + g a (BDF), or a static solve (g = inf)."""
 
     cp: CableParams
-    u: tuple  # zeta (3), f_ext (3)
+    u: tuple  # zeta (n), f_ext (3)
     locks: Locks
     c1: float  # 1 / g  (0 for a static solve)
     c2: float  # 1 / g^2
@@ -211,6 +214,11 @@ class _Stage:
         """v = c1 (x - xhat) of a 3-vector."""
         c1 = self.c1
         return (c1 * (x[0] - x_hat[0]), c1 * (x[1] - x_hat[1]), c1 * (x[2] - x_hat[2]))
+
+    def rates(self, q, q_hat):
+        """qd = c1 (q - qhat) of the n winch angles."""
+        c1 = self.c1
+        return tuple(c1 * (a - b) for a, b in zip(q, q_hat))
 
     def inertia(self, mass, x, x_hat, v_hat):
         """m a with a = c2 (x - xhat) - c1 vhat, of a 3-vector."""
@@ -236,7 +244,7 @@ def _node_residuals(st: _Stage, z: CableState, segs) -> list:
     """m_n a_j - T_{j-1} u_{j-1} + T_j u_j + m_n g e_z of every node, per cable."""
     h, g = st.x_hat, st.cp.robot.gravity
     out = []
-    for i in range(3):
+    for i in range(st.cp.robot.n):
         m, sg = st.node_mass[i], segs[i]
         res = []
         for j in range(st.cp.nodes):
@@ -252,21 +260,22 @@ def _node_residuals(st: _Stage, z: CableState, segs) -> list:
 def _evaluate(st: _Stage, z: CableState):
     """Segments and residuals (nodes, EE, winches) at iterate z (positions, q)."""
     p, n = st.cp.robot, st.cp.nodes
+    nc = p.n
     h = st.x_hat
-    x, q = z.y[0:3], z.y[6:9]
-    v, qd = st.velocity(x, h.y[0:3]), st.velocity(q, h.y[6:9])
-    node_v = [[st.velocity(pj, hj) for pj, hj in zip(z.nodes[i], h.nodes[i])] for i in range(3)]
-    segs = [_cable_segments(st, i, x, v, q, qd, z.nodes, node_v) for i in range(3)]
+    x, q = z.y[0:3], z.y[6:6 + nc]
+    v, qd = st.velocity(x, h.y[0:3]), st.rates(q, h.y[6:6 + nc])
+    node_v = [[st.velocity(pj, hj) for pj, hj in zip(z.nodes[i], h.nodes[i])] for i in range(nc)]
+    segs = [_cable_segments(st, i, x, v, q, qd, z.nodes, node_v) for i in range(nc)]
     r_nodes = _node_residuals(st, z, segs)
     g = p.gravity
     acc = st.inertia(st.ee_mass, x, h.y[0:3], h.y[3:6])
-    f = [st.u[3 + k] + sum(segs[i][n].tension * segs[i][n].unit[k] for i in range(3))
+    f = [st.u[nc + k] + sum(segs[i][n].tension * segs[i][n].unit[k] for i in range(nc))
          for k in range(3)]
     f[2] -= st.ee_mass * g
     r_ee = tuple(acc[k] - f[k] for k in range(3))
-    r_q = tuple(p.inertia[i] * (st.c2 * (q[i] - h.y[6 + i]) - st.c1 * h.y[9 + i])
+    r_q = tuple(p.inertia[i] * (st.c2 * (q[i] - h.y[6 + i]) - st.c1 * h.y[6 + nc + i])
                 + p.friction[i] * qd[i] - st.u[i] + p.r[i] * segs[i][0].tension
-                for i in range(3))
+                for i in range(nc))
     return segs, r_nodes, r_ee, r_q
 
 
@@ -330,9 +339,10 @@ def _factor_cable(st: _Stage, i: int, segs) -> _CableFactor:
 
 
 def _border_matrix(st: _Stage, segs, factors):
-    """The 6x6 system in (dx, dq) after the nodes are eliminated."""
+    """The (3 + n)x(3 + n) system in (dx, dq) after the nodes are eliminated."""
     n = st.cp.nodes
-    a = [[0.0] * 6 for _ in range(6)]
+    size = 3 + len(factors)
+    a = [[0.0] * size for _ in range(size)]
     if st.locks.ee:
         for k in range(3):
             a[k][k] = 1.0
@@ -363,7 +373,7 @@ def _newton_update(st, factors, border, r_nodes, r_ee, r_q):
     for i, f in enumerate(factors):
         cols = [[tuple(-v for v in r)] for r in r_nodes[i]]
         y_r.append([c[0] for c in _thomas_back(f.g_inv, f.s, _thomas_forward(f.g_inv, f.s, cols))])
-    rhs = [0.0] * 6
+    rhs = [0.0] * (3 + len(factors))
     for i, f in enumerate(factors):
         if not st.locks.ee:
             rhs[0:3] = _add(rhs[0:3], _mv(f.s[n], y_r[i][n - 1]))
@@ -372,7 +382,7 @@ def _newton_update(st, factors, border, r_nodes, r_ee, r_q):
     if not st.locks.ee:
         rhs[0:3] = _sub(rhs[0:3], r_ee)
     z = _solve_dense(border, rhs)
-    dx, dq = z[0:3], z[3:6]
+    dx, dq = z[0:3], z[3:]
     d_nodes = []
     for i, f in enumerate(factors):
         d_nodes.append([tuple(y_r[i][j][k] - sum(f.y_border[j][c][k] * dx[c] for c in range(3))
@@ -382,15 +392,17 @@ def _newton_update(st, factors, border, r_nodes, r_ee, r_q):
 
 
 def _apply(z: CableState, dx, dq, d_nodes) -> CableState:
+    nc = len(dq)
     y = list(z.y)
     y[0:3] = [a + b for a, b in zip(y[0:3], dx)]
-    y[6:9] = [a + b for a, b in zip(y[6:9], dq)]
-    nodes = [[_add(p, d) for p, d in zip(z.nodes[i], d_nodes[i])] for i in range(3)]
+    y[6:6 + nc] = [a + b for a, b in zip(y[6:6 + nc], dq)]
+    nodes = [[_add(p, d) for p, d in zip(z.nodes[i], d_nodes[i])] for i in range(nc)]
     return CableState(y, nodes, z.node_v)
 
 
 class _Jacobian(NamedTuple):
-    """A factored Newton matrix: the cables' block-Thomas factors and the 6x6 border system."""
+    """A factored Newton matrix: the cables' block-Thomas factors and the (3 + n)x(3 + n)
+    border system."""
 
     factors: list
     border: list
@@ -404,7 +416,7 @@ def _solve(st: _Stage, z: CableState, jacobian: _Jacobian | None = None):
             st.x_hat, st.c2 = z, st.c2 * STATIC_DAMPING_DECAY
         segs, r_nodes, r_ee, r_q = _evaluate(st, z)
         if st.static or jacobian is None or (it and it % 4 == 0):
-            factors = [_factor_cable(st, i, segs[i]) for i in range(3)]
+            factors = [_factor_cable(st, i, segs[i]) for i in range(len(segs))]
             jacobian = _Jacobian(factors, _border_matrix(st, segs, factors))
         try:
             dx, dq, d_nodes = _newton_update(st, jacobian.factors, jacobian.border, r_nodes,
@@ -424,7 +436,7 @@ def _solve(st: _Stage, z: CableState, jacobian: _Jacobian | None = None):
 
 
 # --- public API -------------------------------------------------------------------------------
-def masses(q, cp: CableParams) -> tuple[tuple[float, float, float], float]:
+def masses(q, cp: CableParams) -> tuple[tuple[float, ...], float]:
     """Node mass m_n = mu l_u / (N + 1) of each cable [kg], and the EE's mass with half a
     segment of each cable [kg]."""
     l_u = plant.unstretched_length(q, cp.robot)
@@ -442,12 +454,12 @@ def rest_state(q, cp: CableParams, f_ext=None, ee=None) -> CableState:
     x = (plant.static_equilibrium(plant.unstretched_length(q, p), p, f_ext) if ee is None
          else tuple(float(c) for c in ee))
     l_u = plant.unstretched_length(q, p)
-    nodes = [_hanging_guess(p.b[i], x, l_u[i], n) for i in range(3)]
-    still = [[(0.0, 0.0, 0.0)] * n for _ in range(3)]
-    z = CableState([*x, 0.0, 0.0, 0.0, *q, 0.0, 0.0, 0.0], nodes, still)
+    nodes = [_hanging_guess(p.b[i], x, l_u[i], n) for i in range(p.n)]
+    still = [[(0.0, 0.0, 0.0)] * n for _ in range(p.n)]
+    z = CableState([*x, 0.0, 0.0, 0.0, *q, *([0.0] * p.n)], nodes, still)
     node_mass, ee_mass = masses(q, cp)
     c2 = STATIC_DAMPING_STEP ** -2
-    st = _Stage(cp, (0.0, 0.0, 0.0, *f_ext), Locks(ee=ee is not None, winches=True), 0.0, c2,
+    st = _Stage(cp, (*([0.0] * p.n), *f_ext), Locks(ee=ee is not None, winches=True), 0.0, c2,
                 z, node_mass, ee_mass, static=True)
     return _solve(st, z)[0]
 
@@ -473,20 +485,22 @@ GAMMA = 1.0 - math.sqrt(0.5)
 
 def _positions_velocities(state: CableState):
     """Positions (EE, winch angles, nodes) and velocities of a state, as two flat lists."""
-    y = state.y
-    pos = [*y[0:3], *y[6:9], *(c for cable in state.nodes for pt in cable for c in pt)]
-    vel = [*y[3:6], *y[9:12], *(c for cable in state.node_v for pt in cable for c in pt)]
+    y, nc = state.y, len(state.nodes)
+    pos = [*y[0:3], *y[6:6 + nc], *(c for cable in state.nodes for pt in cable for c in pt)]
+    vel = [*y[3:6], *y[6 + nc:6 + 2 * nc],
+           *(c for cable in state.node_v for pt in cable for c in pt)]
     return pos, vel
 
 
-def _state_of(pos, vel, nodes: int) -> CableState:
-    """Inverse of :func:`_positions_velocities`."""
-    def cables(flat):
-        pts = [tuple(flat[3 * k:3 * k + 3]) for k in range(3 * nodes)]
-        return [pts[i * nodes:(i + 1) * nodes] for i in range(3)]
+def _state_of(pos, vel, nodes: int, cables: int) -> CableState:
+    """Inverse of :func:`_positions_velocities` for ``cables`` cables of ``nodes`` nodes."""
+    def chains(flat):
+        pts = [tuple(flat[3 * k:3 * k + 3]) for k in range(cables * nodes)]
+        return [pts[i * nodes:(i + 1) * nodes] for i in range(cables)]
 
-    return CableState([*pos[0:3], *vel[0:3], *pos[3:6], *vel[3:6]], cables(pos[6:]),
-                      cables(vel[6:]))
+    end = 3 + cables
+    return CableState([*pos[0:3], *vel[0:3], *pos[3:end], *vel[3:end]], chains(pos[end:]),
+                      chains(vel[end:]))
 
 
 def _stage(hat: CableState, g: float, u, cp: CableParams, locks: Locks, guess: CableState,
@@ -497,7 +511,8 @@ def _stage(hat: CableState, g: float, u, cp: CableParams, locks: Locks, guess: C
     z, jacobian = _solve(st, guess, jacobian)
     pos, _ = _positions_velocities(z)
     pos_hat, _ = _positions_velocities(hat)
-    return _state_of(pos, [(a - b) / g for a, b in zip(pos, pos_hat)], cp.nodes), jacobian
+    return (_state_of(pos, [(a - b) / g for a, b in zip(pos, pos_hat)], cp.nodes, cp.robot.n),
+            jacobian)
 
 
 def step(state: CableState, h: float, u, cp: CableParams, locks: Locks = Locks()) -> CableState:
@@ -514,52 +529,54 @@ def step(state: CableState, h: float, u, cp: CableParams, locks: Locks = Locks()
     GeometryError
         If the Newton iteration fails.
     """
-    mass = masses(state.y[6:9], cp)
+    mass = masses(state.y[6:6 + cp.robot.n], cp)
     g = GAMMA * h
     y1, jacobian = _stage(state, g, u, cp, locks, _predict(state, g, locks), mass)
     pos, vel = _positions_velocities(state)
     _, vel1 = _positions_velocities(y1)
     c = (1.0 - GAMMA) * h
     hat = _state_of([p + c * v for p, v in zip(pos, vel1)],
-                    [v + c * (v1 - v) / g for v, v1 in zip(vel, vel1)], cp.nodes)
+                    [v + c * (v1 - v) / g for v, v1 in zip(vel, vel1)], cp.nodes, cp.robot.n)
     return _stage(hat, g, u, cp, locks, _predict(state, h, locks), mass, jacobian)[0]
 
 
 def _predict(state: CableState, h: float, locks: Locks) -> CableState:
     """Explicit Euler guess for the positions (x + h v), velocities kept."""
-    y = list(state.y)
+    y, nc = list(state.y), len(state.nodes)
     if not locks.ee:
         y[0:3] = [y[k] + h * y[3 + k] for k in range(3)]
     if not locks.winches:
-        y[6:9] = [y[6 + k] + h * y[9 + k] for k in range(3)]
+        y[6:6 + nc] = [y[6 + k] + h * y[6 + nc + k] for k in range(nc)]
     nodes = [[tuple(p[k] + h * w[k] for k in range(3)) for p, w in zip(state.nodes[i], state.node_v[i])]
-             for i in range(3)]
+             for i in range(nc)]
     return CableState(y, nodes, state.node_v)
 
 
 def tensions(state: CableState, cp: CableParams) -> list[list[float]]:
     """Tension [N] of every segment of each cable, from the exit point (segment 0) down."""
-    y = state.y
-    st = _Stage(cp, (0.0,) * 6, Locks(), 0.0, 0.0, state, (0.0,) * 3, 0.0)
-    return [[s.tension for s in _cable_segments(st, i, y[0:3], y[3:6], y[6:9], y[9:12],
+    y, nc = state.y, cp.robot.n
+    st = _Stage(cp, (0.0,) * (nc + 3), Locks(), 0.0, 0.0, state, (0.0,) * nc, 0.0)
+    q, qd = y[6:6 + nc], y[6 + nc:6 + 2 * nc]
+    return [[s.tension for s in _cable_segments(st, i, y[0:3], y[3:6], q, qd,
                                                 state.nodes, state.node_v)]
-            for i in range(3)]
+            for i in range(nc)]
 
 
 def mechanical_energy(state: CableState, cp: CableParams) -> float:
     """Kinetic + gravity + strain energy [J] (at fixed winches the paper's law has the strain
     potential ES (dl - l ln(L / l)) per segment; see :func:`.plant.strain_energy`)."""
     p = cp.robot
-    y = state.y
-    node_mass, ee_mass = masses(y[6:9], cp)
+    y, nc = state.y, cp.robot.n
+    q, qd = y[6:6 + nc], y[6 + nc:6 + 2 * nc]
+    node_mass, ee_mass = masses(q, cp)
     ke = 0.5 * ee_mass * sum(c * c for c in y[3:6])
-    ke += 0.5 * sum(J * w * w for J, w in zip(p.inertia, y[9:12]))
+    ke += 0.5 * sum(J * w * w for J, w in zip(p.inertia, qd))
     pe = ee_mass * p.gravity * y[2]
-    for i in range(3):
+    for i in range(nc):
         ke += 0.5 * node_mass[i] * sum(c * c for w in state.node_v[i] for c in w)
         pe += node_mass[i] * p.gravity * sum(pt[2] for pt in state.nodes[i])
-    l_u = plant.unstretched_length(y[6:9], p)
-    for i in range(3):
+    l_u = plant.unstretched_length(q, p)
+    for i in range(nc):
         pts = [p.b[i], *state.nodes[i], y[0:3]]
         l = l_u[i] / (cp.nodes + 1)
         pe += sum(plant.segment_strain_energy(p.es, math.dist(pts[s], pts[s + 1]), l)
@@ -581,8 +598,70 @@ def flatten(state: CableState) -> list[float]:
     return pos + vel
 
 
-def unflatten(values, nodes: int) -> CableState:
-    """Inverse of :func:`flatten` for N nodes per cable."""
+def unflatten(values, nodes: int, cables: int = 3) -> CableState:
+    """Inverse of :func:`flatten` for ``cables`` cables of N = ``nodes`` nodes each.
+
+    Raises
+    ------
+    ValueError
+        If ``values`` does not have the length of such a state, 2 (3 + n (1 + 3 N)).
+    """
     values = [float(v) for v in values]
-    half = len(values) // 2
-    return _state_of(values[:half], values[half:], nodes)
+    half = 3 + cables * (1 + 3 * nodes)
+    if len(values) != 2 * half:
+        raise ValueError(f"a cable-plant state of {cables} cables with {nodes} nodes each has "
+                         f"{2 * half} values, got {len(values)}")
+    return _state_of(values[:half], values[half:], nodes, cables)
+
+
+# --- the model a slave runs -------------------------------------------------------------------
+@dataclass(frozen=True)
+class CablePlantParams:
+    """What :class:`CablePlantModel` runs on.
+
+    Attributes
+    ----------
+    cables : CableParams
+        The robot and its cables' mass.
+    q_init : tuple of n floats
+        Winch angles at t = 0 [rad]; the plant starts at rest in static equilibrium there.
+    h_max : float
+        Largest internal SDIRK2 step [s]; a step is split into equal substeps no longer.
+    """
+
+    cables: CableParams
+    q_init: tuple
+    h_max: float
+
+    def problems(self) -> list[str]:
+        """List every parameter that is out of range; empty when all are valid."""
+        return self.cables.problems()
+
+
+class CablePlantModel(Model):
+    """The cable-mass plant as a :class:`~.model.Model`: state a :class:`CableState`, inputs a
+    :class:`~.plant.PlantInputs`, outputs those of :class:`~.plant.PlantModel` (``tau`` is the
+    tension of each cable's top segment, the winch's load)."""
+
+    def initial_state(self, inputs) -> CableState:
+        p = self.params
+        return rest_state(p.q_init, p.cables, inputs.f_ext)
+
+    def advance(self, state, time, step_size, inputs) -> CableState:
+        p = self.params
+        u = (*inputs.zeta, *inputs.f_ext)
+        n = plant.substeps(step_size, p.h_max)
+        for _ in range(n):
+            state = step(state, step_size / n, u, p.cables)
+        check_state(state, p.cables)
+        return state
+
+    def outputs(self, state, inputs) -> dict:
+        return plant.motion_outputs(state.y, self.params.cables.robot.n,
+                                    [t[0] for t in tensions(state, self.params.cables)])
+
+    def pack(self, state) -> list[float]:
+        return flatten(state)
+
+    def unpack(self, saved) -> CableState:
+        return unflatten(saved, self.params.cables.nodes, self.params.cables.robot.n)

@@ -4,13 +4,16 @@ State vector y (6 + 2N floats): EE position x [m], EE velocity v [m/s], winch an
 winch speeds qd [rad/s]. Inputs u (N + 3): motor torques zeta [N m], external force on the EE
 [N]. A positive torque winds cable in, so the unstretched length is l_u = l0 + r (q0 - q).
 Everything runs on plain floats; vectors are sequences, results are tuples or lists.
+:class:`PlantModel` is the model (:mod:`.model`) a slave runs.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from .geometry import GeometryError, cable_vectors, dot, norm, solve3, trilaterate
+from .model import Model
 from .params import RobotParams, all_finite, spans_a_triangle
 
 X, V = slice(0, 3), slice(3, 6)
@@ -218,9 +221,10 @@ def static_equilibrium(l_u, p: RobotParams, f_ext=None, tol: float = 1e-10,
     # Start a hair below the unstretched point so that every cable is taut.
     x = (x[0], x[1], x[2] - 1e-6)
     zero = (0.0, 0.0, 0.0)
+    still = (0.0,) * p.n  # the winches' rates (read when the cables are damped)
     residual = (math.inf,) * 3
     for _ in range(max_iter):
-        accel, _tau = ee_acceleration(x, zero, l_u, zero, f_ext, p)
+        accel, _tau = ee_acceleration(x, zero, l_u, still, f_ext, p)
         residual = tuple(p.mass * a for a in accel)
         if max(abs(r) for r in residual) < tol:
             return x
@@ -324,3 +328,62 @@ def check_state(y, p: RobotParams) -> None:
     if y[2] >= z_max:
         raise GeometryError(f"EE position {list(y[X])} m left the region below the exit points "
                             f"(z must stay < {z_max} m)")
+
+
+# --- the model a slave runs -------------------------------------------------------------------
+class PlantInputs(NamedTuple):
+    """The plant's inputs, held over a step."""
+
+    zeta: tuple   # motor torques [N m], one per winch
+    f_ext: tuple  # external force on the EE [N]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """What :class:`PlantModel` runs on.
+
+    Attributes
+    ----------
+    robot : RobotParams
+        Robot data (N cables).
+    q_init : tuple of N floats
+        Winch angles at t = 0 [rad]; the EE starts at rest at their static equilibrium.
+    h_max : float
+        Largest internal RK4 step [s]; a step is split into equal substeps no longer.
+    """
+
+    robot: RobotParams
+    q_init: tuple
+    h_max: float
+
+    def problems(self) -> list[str]:
+        """List every parameter that is out of range; empty when all are valid."""
+        return self.robot.problems()
+
+
+def motion_outputs(y, n: int, tau) -> dict:
+    """The outputs of a plant state ``y`` of ``n`` cables with cable tensions ``tau``: x, v,
+    q, qd (the true winch angles and speeds) and tau."""
+    layout = state_layout(n)
+    return {"x": y[layout.x], "v": y[layout.v], "q": y[layout.q], "qd": y[layout.qd],
+            "tau": tau}
+
+
+class PlantModel(Model):
+    """The massless-cable plant as a :class:`~.model.Model`: state the list y (6 + 2N floats),
+    inputs a :class:`PlantInputs`, outputs x, v, q, qd, tau (:func:`motion_outputs`)."""
+
+    def initial_state(self, inputs) -> list:
+        return rest_state(self.params.q_init, self.params.robot, inputs.f_ext)
+
+    def advance(self, state, time, step, inputs) -> list:
+        p = self.params
+        y = integrate(plant_rhs, time, state, step, (*inputs.zeta, *inputs.f_ext), p.robot,
+                      p.h_max)
+        check_state(y, p.robot)
+        return y
+
+    def outputs(self, state, inputs) -> dict:
+        robot = self.params.robot
+        tau = plant_rhs(0.0, state, (*inputs.zeta, *inputs.f_ext), robot)[1]
+        return motion_outputs(state, robot.n, tau)
