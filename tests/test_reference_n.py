@@ -14,13 +14,6 @@ import pytest
 
 from components.physics import params, reference, tension
 from components.physics.closed_loop import simulate
-from components.physics.geometry import GeometryError
-
-#: plant.static_equilibrium (not this item's code) diverges for N > 3 when the unstretched
-#: lengths are not those of one point (its least-squares start leaves cables slack): the
-#: elastic models of a 4-cable robot cannot start until it is fixed.
-EQUILIBRIUM_N4 = pytest.mark.xfail(raises=GeometryError, strict=True,
-                                   reason="plant.static_equilibrium diverges for N > 3")
 from components.physics.params import HelixParams, PidGains, RobotParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,13 +27,6 @@ _PROBE = textwrap.dedent('''
     from components.physics import reference as r
     from components.physics.params import HelixParams, PidGains, RobotParams
     from components.physics.closed_loop import simulate
-from components.physics.geometry import GeometryError
-
-#: plant.static_equilibrium (not this item's code) diverges for N > 3 when the unstretched
-#: lengths are not those of one point (its least-squares start leaves cables slack): the
-#: elastic models of a 4-cable robot cannot start until it is fixed.
-EQUILIBRIUM_N4 = pytest.mark.xfail(raises=GeometryError, strict=True,
-                                   reason="plant.static_equilibrium diverges for N > 3")
     rng = random.Random(28)
     out = []
     for case in range(12 if len(sys.argv) == 2 else 0):
@@ -173,7 +159,6 @@ def test_tension_rates_by_finite_differences(method):
         assert np.array(ff.tau_accel) == pytest.approx(accel, rel=1e-3, abs=1e-3)
 
 
-@EQUILIBRIUM_N4
 @pytest.mark.parametrize("method", METHODS)
 def test_permuting_cables_permutes_the_reference(method):
     order = (2, 0, 3, 1)
@@ -214,8 +199,7 @@ def _rms_error(result):
 
 
 @pytest.mark.parametrize("name", [
-    "rigid", pytest.param("elasto_static", marks=EQUILIBRIUM_N4),
-    pytest.param("elasto_dynamic", marks=EQUILIBRIUM_N4), "elasto_dynamic_open_loop"])
+    "rigid", "elasto_static", "elasto_dynamic", "elasto_dynamic_open_loop"])
 def test_four_cable_loop_tracks(name):
     gains = reference.MODELS[name].gains
     res = simulate(name, robot4(), HelixParams(), gains4(gains),
@@ -253,9 +237,6 @@ def four_cable_slave(monkeypatch):
     return cdpr_reference.CdprReference
 
 
-# fmi_support.VariableTable.real formats {axis} for every element: IndexError past 3 elements.
-@pytest.mark.xfail(raises=IndexError, strict=True,
-                   reason="VariableTable.real fails on arrays of more than 3 elements")
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("model", reference.REFERENCE_MODELS)
 def test_four_cable_reference_slave(four_cable_slave, model, method):
