@@ -228,7 +228,7 @@ class VariableTable:
                 causality, "continuous")
         for full, k, idx in _index_names(name, shape):
             fields = {"i": idx[0] + 1 if idx else "", "j": idx[1] + 1 if len(idx) > 1 else "",
-                      "axis": AXES[idx[-1]] if idx else ""}
+                      "axis": AXES[idx[-1]] if idx and idx[-1] < len(AXES) else ""}
             var = Real(full, causality=CAUSALITY[causality],
                        variability=getattr(Fmi2Variability, variability),
                        description=description.format(**fields),

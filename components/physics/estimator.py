@@ -1,18 +1,20 @@
 """Online identification of the payload mass and the winch data (docs/estimator.md).
 
 The winch equation J q'' = zeta - r tau - f_v q' (docs/model.md) is linear in J and f_v, and
-the tension is linear in the payload mass m: tau = W^-1 (m (x'' + g e_z) - w_e). The reference
-model gives, at the desired pose x_rg, phi = W^-1 (a_rg + g e_z) (tension per kilogram of
-payload), psi = -W^-1 w_e and M = W^-1 W^-T. An EE off its path by dx has its cables longer by
-dL = -W^T dx, so W^-1 (x'' + g e_z) = phi - M dL'', and dL'' = -r (q'' - q''_ref) to first
-order (the winches wind what the cables lose): the tension per kilogram is
-phi_x = phi + M (r (q'' - q''_ref)). This correction is what makes the mass visible at once
+the tension is linear in the payload mass m: tau = P (m (x'' + g e_z) - w_e), with P = d tau / d w
+the derivative of the tension distribution with respect to the wrench (W^-1 for N = 3 cables).
+The reference model gives, at the desired pose x_rg, phi = P (a_rg + g e_z) (tension per
+kilogram of payload), psi = -P w_e and M = P (W^+)^T (W^-1 W^-T for N = 3). An EE off its path
+by dx has its cables longer by dL = -W^T dx, so P (x'' + g e_z) = phi - M dL'', and
+dL'' = -r (q'' - q''_ref) to first order (the winches wind what the cables lose): the tension
+per kilogram is phi_x = phi + M (r (q'' - q''_ref)). This correction is what makes the mass visible at once
 when the payload is heavier than the model says: the EE sinks, and the winches see it. Per
 winch i,
 
     zeta_i - r_i psi_i = m r_i phi_x,i + J_i q''_i + f_v,i q'_i,
 
-seven unknowns theta = (m, J_1..3, f_v,1..3) shared by three equations at each instant. Every
+1 + 2 N unknowns theta = (m, J_1..N, f_v,1..N) shared by N equations at each instant (seven
+and three for the paper's robot). Every
 signal passes through the same filter F(s) = 1 / (T s + 1)^2, so that no signal is
 differentiated: F[s q] = (F1[q] - F[q]) / T, with F1 = 1 / (T s + 1) the filter's first stage,
 gives the filtered speed from the encoder angle, and F[s q'] the filtered acceleration from the
@@ -20,8 +22,8 @@ measured speed. The filtered equations are exact wherever the unfiltered ones ar
 
 The unknowns are estimated relative to their initial values, theta_k / theta_k,0, by recursive
 least squares with exponential forgetting (lambda in (0, 1], one update every
-``update_period``), in information form: with the regressor rows Phi (3 x 7) and the measured
-y (3), both divided by the assumed torque residual sigma, and R_0 = P_0^-1 =
+``update_period``), in information form: with the regressor rows Phi (N x (1 + 2 N)) and the
+measured y (N), both divided by the assumed torque residual sigma, and R_0 = P_0^-1 =
 diag(prior_rsd^-2),
 
     R <- lambda R + (1 - lambda) R_0 + Phi^T Phi,   b <- lambda b + (1 - lambda) R_0 1 + Phi^T y,
@@ -39,7 +41,8 @@ its relative standard deviation is below ``rsd_max`` and held otherwise, clipped
 
 Not observable from these signals: the cable stiffness E A (it does not enter the winch
 equation at rest or in motion once tau is eliminated), the exit points and the drum radii
-(only the products m r_i appear). Everything runs on plain floats.
+(only the products m r_i appear). Everything runs on plain floats, in the same order of operations
+for every N (a loop over the winches).
 """
 from __future__ import annotations
 
@@ -47,12 +50,28 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from .model import Model
 from .params import vector
 
-#: Order of the unknowns: the payload mass, then J of winches 1-3, then f_v of winches 1-3.
-N_UNKNOWNS = 7
-MASS, INERTIA, FRICTION = 0, slice(1, 4), slice(4, 7)
-#: Filtered channels, three each: zeta_m, q_m, qd_m, phi, psi, qd_ref.
+
+class Unknowns(NamedTuple):
+    """Where the unknowns of a robot with ``n`` winches sit in theta (and in R, b, P)."""
+
+    count: int  # 1 + 2 n
+    mass: int  # the payload mass m
+    inertia: slice  # J of winches 1..n
+    friction: slice  # f_v of winches 1..n
+
+
+def unknowns_layout(n: int) -> Unknowns:
+    """The order of the unknowns: the payload mass, then J of winches 1..n, then their f_v."""
+    return Unknowns(1 + 2 * n, 0, slice(1, 1 + n), slice(1 + n, 1 + 2 * n))
+
+
+#: The layout of the paper's robot (N = 3), for the callers that predate N cables; new code
+#: uses unknowns_layout(p.n).
+N_UNKNOWNS, MASS, INERTIA, FRICTION = unknowns_layout(3)
+#: Filtered channels, N each: zeta_m, q_m, qd_m, phi, psi, qd_ref.
 CHANNELS = ("zeta", "q", "qd", "phi", "psi", "qd_ref")
 #: No update before WARM_UP filter time constants have passed: the filtered torque and
 #: tensions rise from zero (F's step response reaches 80 % at 3 T), while the noise of the
@@ -64,7 +83,7 @@ DIFFERENTIATED = ("q", "qd", "qd_ref")
 
 
 class EstimatorInputs(NamedTuple):
-    """What the estimator reads at a communication point (three floats each)."""
+    """What the estimator reads at a communication point (N floats each, one per winch)."""
 
     zeta: tuple  # commanded motor torque zeta_m [N m]
     q: tuple  # measured winch angle q_m [rad]
@@ -72,20 +91,23 @@ class EstimatorInputs(NamedTuple):
     phi: tuple  # rigid-model tension per kg of payload [N/kg]
     psi: tuple  # rigid-model tension that balances the external force [N]
     qd_ref: tuple  # reference winch speed [rad/s]
-    accel_gain: tuple  # M = W^-1 W^-T at x_rg, 3 rows of 3 [1]
+    accel_gain: tuple  # M = P (W^+)^T at x_rg, N rows of N [1]
 
 
 @dataclass(frozen=True)
 class EstimatorParams:
-    """Settings of the estimator.
+    """Settings of the estimator of a robot with N winches.
+
+    N is the length of the first of J_init, f_v_init, r given as a sequence (3 when all are
+    single numbers, which are repeated N times); the others must have as many elements.
 
     Attributes
     ----------
     m_init : float
         Initial payload mass estimate [kg].
-    J_init, f_v_init : tuple of 3 floats
+    J_init, f_v_init : tuple of N floats
         Initial winch inertia [kg m^2] and viscous friction [N m s/rad] estimates.
-    r : tuple of 3 floats
+    r : tuple of N floats
         Drum radius of the model, cable length per winch radian [m/rad].
     forgetting : float
         Forgetting factor lambda per update, in (0, 1]; 1 never forgets.
@@ -105,9 +127,9 @@ class EstimatorParams:
     """
 
     m_init: float = 20.0
-    J_init: tuple = (1e-3,) * 3
-    f_v_init: tuple = (1e-3,) * 3
-    r: tuple = (0.05,) * 3
+    J_init: tuple = 1e-3  # a single number: the same for every winch
+    f_v_init: tuple = 1e-3
+    r: tuple = 0.05
     forgetting: float = 0.999
     filter_time: float = 0.02
     update_period: float = 0.005
@@ -119,8 +141,21 @@ class EstimatorParams:
     bound_high: float = 2.0
 
     def __post_init__(self):
-        for name in ("J_init", "f_v_init", "r"):
-            object.__setattr__(self, name, vector(getattr(self, name), 3, name))
+        names = ("J_init", "f_v_init", "r")
+        sizes = [len(v) for v in (getattr(self, k) for k in names) if hasattr(v, "__len__")]
+        n = sizes[0] if sizes else 3
+        for name in names:
+            object.__setattr__(self, name, vector(getattr(self, name), n, name))
+
+    @property
+    def n(self) -> int:
+        """Number of winches N."""
+        return len(self.r)
+
+    @property
+    def unknowns(self) -> Unknowns:
+        """Where the unknowns sit in theta."""
+        return unknowns_layout(self.n)
 
     @property
     def initial(self) -> tuple:
@@ -130,7 +165,7 @@ class EstimatorParams:
     @property
     def prior_rsd(self) -> tuple:
         """The relative standard deviation of each initial estimate."""
-        return (self.mass_prior_rsd,) + (self.winch_prior_rsd,) * 6
+        return (self.mass_prior_rsd,) + (self.winch_prior_rsd,) * (2 * self.n)
 
     def problems(self) -> list[str]:
         """Every setting out of range, each naming the parameter, its value and the range."""
@@ -164,7 +199,7 @@ class EstimatorState(NamedTuple):
     """Everything the estimator carries from one communication point to the next.
 
     ``filters`` holds, per channel of :data:`CHANNELS` and winch, the filter's two stages
-    (36 floats); ``info`` the information matrix R = P^-1 row-major (49 floats), ``vector``
+    (12 N floats); ``info`` the information matrix R = P^-1 row-major ((1 + 2 N)^2 floats), ``vector``
     b = R theta, ``theta`` the relative estimates and ``variance`` the diagonal of P,
     ``residual_var`` s^2 and ``residual_weight`` the weight of the innovations it averages
     (the initial s^2 = 1 counts as one), ``since_update`` the time since the last update and
@@ -199,13 +234,14 @@ def initial_state(inputs: EstimatorInputs, p: EstimatorParams) -> EstimatorState
     continuous: their filters start settled on their first values, which is the same for
     their derivatives.
     """
+    n, count = p.n, p.unknowns.count
     filters = []
     for k, value in enumerate(_channel_values(inputs)):
-        start = value if CHANNELS[k // 3] in DIFFERENTIATED else 0.0
+        start = value if CHANNELS[k // n] in DIFFERENTIATED else 0.0
         filters += [start, start]
     prior = [1.0 / v ** 2 for v in p.prior_rsd]
-    info = tuple(prior[j] if j == k else 0.0 for j in range(N_UNKNOWNS) for k in range(N_UNKNOWNS))
-    return EstimatorState(tuple(filters), info, tuple(prior), (1.0,) * N_UNKNOWNS,
+    info = tuple(prior[j] if j == k else 0.0 for j in range(count) for k in range(count))
+    return EstimatorState(tuple(filters), info, tuple(prior), (1.0,) * count,
                           tuple(v ** 2 for v in p.prior_rsd), 1.0, 1.0, 0.0, 0.0, p.initial)
 
 
@@ -223,14 +259,15 @@ def filter_step(filters, inputs: EstimatorInputs, h: float, time_constant: float
     return tuple(out)
 
 
-def _stages(filters, channel: str, i: int) -> tuple[float, float]:
-    k = 2 * (3 * CHANNELS.index(channel) + i)
+def _stages(filters, channel: str, i: int, n: int) -> tuple[float, float]:
+    """Both filter stages of winch i's signal on ``channel`` (n winches)."""
+    k = 2 * (n * CHANNELS.index(channel) + i)
     return filters[k], filters[k + 1]
 
 
-def _derivative(filters, channel: str, i: int, time_constant: float) -> float:
+def _derivative(filters, channel: str, i: int, n: int, time_constant: float) -> float:
     """F[s u] = (F1[u] - F[u]) / T: the filtered time derivative of a channel."""
-    first, second = _stages(filters, channel, i)
+    first, second = _stages(filters, channel, i, n)
     return (first - second) / time_constant
 
 
@@ -239,20 +276,23 @@ def regression(filters, accel_gain, p: EstimatorParams) -> tuple[list, list]:
 
     Row i holds the three non-zero regressors of winch i as {column: value}; every term is
     divided by the assumed torque residual ``p.torque_noise`` and the unknowns are relative.
-    ``accel_gain`` is M (3 rows), taken as constant over the filter's memory.
+    ``accel_gain`` is M (N rows of N), taken as constant over the filter's memory.
     """
-    sigma, tc, r = p.torque_noise, p.filter_time, p.r
-    winch_accel = [_derivative(filters, "qd", j, tc) for j in range(3)]
-    length_accel = [r[j] * (winch_accel[j] - _derivative(filters, "qd_ref", j, tc))
-                    for j in range(3)]
+    sigma, tc, r, n = p.torque_noise, p.filter_time, p.r, p.n
+    layout = p.unknowns
+    winch_accel = [_derivative(filters, "qd", j, n, tc) for j in range(n)]
+    length_accel = [r[j] * (winch_accel[j] - _derivative(filters, "qd_ref", j, n, tc))
+                    for j in range(n)]
     y, rows = [], []
-    for i in range(3):
-        phi = _stages(filters, "phi", i)[1] + sum(
-            accel_gain[i][j] * length_accel[j] for j in range(3))
-        y.append((_stages(filters, "zeta", i)[1] - r[i] * _stages(filters, "psi", i)[1]) / sigma)
-        rows.append({MASS: r[i] * phi * p.m_init / sigma,
-                     1 + i: winch_accel[i] * p.J_init[i] / sigma,
-                     4 + i: _derivative(filters, "q", i, tc) * p.f_v_init[i] / sigma})
+    for i in range(n):
+        phi = _stages(filters, "phi", i, n)[1] + sum(
+            accel_gain[i][j] * length_accel[j] for j in range(n))
+        y.append((_stages(filters, "zeta", i, n)[1] - r[i] * _stages(filters, "psi", i, n)[1])
+                 / sigma)
+        rows.append({layout.mass: r[i] * phi * p.m_init / sigma,
+                     layout.inertia.start + i: winch_accel[i] * p.J_init[i] / sigma,
+                     layout.friction.start + i:
+                         _derivative(filters, "q", i, n, tc) * p.f_v_init[i] / sigma})
     return y, rows
 
 
@@ -284,17 +324,19 @@ def _whitened(inv_low, row: dict) -> list:
 
 
 def _normalized_innovation(info, theta, y, rows) -> float:
-    """e^T S^-1 e / 3 with e = y - Phi theta and S = Phi R^-1 Phi^T + I, before the update."""
+    """e^T S^-1 e / N with e = y - Phi theta and S = Phi R^-1 Phi^T + I, before the update
+    (N = len(y) equations)."""
+    n = len(y)
     inv_low = _lower_inverse(_cholesky(info))
     w = [_whitened(inv_low, row) for row in rows]
-    s = [[sum(a * b for a, b in zip(w[i], w[j])) + (1.0 if i == j else 0.0) for j in range(3)]
-         for i in range(3)]
-    e = [y[i] - sum(theta[c] * v for c, v in rows[i].items()) for i in range(3)]
+    s = [[sum(a * b for a, b in zip(w[i], w[j])) + (1.0 if i == j else 0.0) for j in range(n)]
+         for i in range(n)]
+    e = [y[i] - sum(theta[c] * v for c, v in rows[i].items()) for i in range(n)]
     s_low = _cholesky(s)
     z = []  # S^-1/2 e by forward substitution
-    for i in range(3):
+    for i in range(n):
         z.append((e[i] - sum(s_low[i][k] * z[k] for k in range(i))) / s_low[i][i])
-    return sum(v * v for v in z) / 3.0
+    return sum(v * v for v in z) / float(n)
 
 
 def information_update(info, vector, y, rows, forgetting: float, prior_info) -> tuple:
@@ -305,7 +347,7 @@ def information_update(info, vector, y, rows, forgetting: float, prior_info) -> 
     towards the prior, so that R never becomes singular in a direction the data do not
     excite (no wind-up). Returns (R, b) as lists.
     """
-    n, lam = N_UNKNOWNS, forgetting
+    n, lam = len(vector), forgetting
     info = [[lam * info[i][j] + ((1.0 - lam) * prior_info[i] if i == j else 0.0)
              for j in range(n)] for i in range(n)]
     vector = [lam * vector[i] + (1.0 - lam) * prior_info[i] for i in range(n)]
@@ -333,7 +375,8 @@ def relative_std(state: "EstimatorState") -> tuple:
 
 
 def _matrix(flat) -> list:
-    n = N_UNKNOWNS
+    """The rows of a square matrix stored row-major."""
+    n = math.isqrt(len(flat))
     return [list(flat[i * n:(i + 1) * n]) for i in range(n)]
 
 
@@ -363,3 +406,73 @@ def estimator_step(state: EstimatorState, inputs: EstimatorInputs, h: float,
     new = EstimatorState(filters, tuple(v for r in info for v in r), tuple(vector), theta,
                          variance, s2, weight, 0.0, elapsed, state.published)
     return new._replace(published=_published(theta, relative_std(new), state.published, p))
+
+
+def pack_state(state: EstimatorState | None):
+    """The state as JSON-able data (None before the first step stays None)."""
+    if state is None:
+        return None
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in state._asdict().items()}
+
+
+def unpack_state(saved) -> EstimatorState | None:
+    """The state from :func:`pack_state`'s data."""
+    if saved is None:
+        return None
+    return EstimatorState(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()})
+
+
+class EstimatorModel(Model):
+    """The estimator behind :class:`~.model.Model`'s interface, for N = ``params.n`` winches.
+
+    The state is an :class:`EstimatorState`, or None before the first step: the filters start
+    from the inputs of the first step (:func:`initial_state`), and until then the outputs are
+    the initial estimates with their prior uncertainty.
+
+    Parameters
+    ----------
+    params : EstimatorParams
+        The settings, already checked (``params.problems()`` is empty).
+    """
+
+    #: The outputs, in the order of the unknowns: estimates, then relative standard deviations.
+    OUTPUTS = ("m_hat", "J_hat", "f_v_hat", "m_rsd", "J_rsd", "f_v_rsd")
+
+    def initial_state(self, inputs: EstimatorInputs) -> EstimatorState:
+        """The state at the first step (see :func:`initial_state`); ValueError naming the input
+        whose size is not the robot's N."""
+        n = self.params.n
+        wrong = [f"{name} has {len(value)} elements, not N = {n}"
+                 for name, value in zip(EstimatorInputs._fields, inputs) if len(value) != n]
+        wrong += [f"accel_gain row {i + 1} has {len(row)} elements, not N = {n}"
+                  for i, row in enumerate(inputs.accel_gain) if len(row) != n]
+        if wrong:
+            raise ValueError("estimator inputs: " + "; ".join(wrong))
+        return initial_state(inputs, self.params)
+
+    def advance(self, state: EstimatorState, time: float, step: float,
+                inputs: EstimatorInputs) -> EstimatorState:
+        """The state ``step`` seconds later (see :func:`estimator_step`)."""
+        return estimator_step(state, inputs, step, self.params)
+
+    def outputs(self, state: EstimatorState | None, inputs=None) -> dict:
+        """m_hat, J_hat[N], f_v_hat[N] (published estimates, SI) and m_rsd, J_rsd[N],
+        f_v_rsd[N] (their relative standard deviations)."""
+        p = self.params
+        if state is None:
+            values, rsd = p.initial, p.prior_rsd
+        else:
+            values, rsd = state.published, relative_std(state)
+        layout = p.unknowns
+        out = {}
+        for names, data in ((self.OUTPUTS[:3], values), (self.OUTPUTS[3:], rsd)):
+            out[names[0]] = data[layout.mass]
+            out[names[1]] = tuple(data[layout.inertia])
+            out[names[2]] = tuple(data[layout.friction])
+        return out
+
+    def pack(self, state):
+        return pack_state(state)
+
+    def unpack(self, saved):
+        return unpack_state(saved)
