@@ -1,10 +1,10 @@
 """FMI 2.0 co-simulation slave: online estimate of the payload mass and of the winch data.
 
 Thin glue over :mod:`.physics.estimator`'s model (recursive least squares with forgetting on
-the filtered winch equations; docs/estimator.md), for the robot's N winches. The outputs are the estimator's state: they
-change only in fmi2DoStep, never directly with the inputs, so that the loop reference -> PID
--> plant -> estimator -> reference has no algebraic loop. The filters start settled on the
-inputs of the first step.
+the filtered winch equations; docs/estimator.md), for the robot's N winches. The outputs are
+the estimator's state: they change only in fmi2DoStep, never directly with the inputs, so that
+the loop reference -> PID -> plant -> estimator -> reference has no algebraic loop. The filters
+start settled on the inputs of the first step.
 """
 from __future__ import annotations
 

@@ -50,7 +50,7 @@ class Robot:
         self.gain = w_plus @ w_plus.T
 
     def unit_vectors(self, x):
-        """u_i = (b_i - x) / L_i (rows) and the cable lengths L_i."""
+        """The unit vectors u_i = (b_i - x) / L_i towards the exit points (rows)."""
         d = self.b - x
         return d / np.linalg.norm(d, axis=1)[:, None]
 

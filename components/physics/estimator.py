@@ -1,24 +1,24 @@
 """Online identification of the payload mass and the winch data (docs/estimator.md).
 
 The winch equation J q'' = zeta - r tau - f_v q' (docs/model.md) is linear in J and f_v, and
-the tension is linear in the payload mass m: tau = P (m (x'' + g e_z) - w_e), with P = d tau / d w
-the derivative of the tension distribution with respect to the wrench (W^-1 for N = 3 cables).
-The reference model gives, at the desired pose x_rg, phi = P (a_rg + g e_z) (tension per
-kilogram of payload), psi = -P w_e and M = P (W^+)^T (W^-1 W^-T for N = 3). An EE off its path
-by dx has its cables longer by dL = -W^T dx, so P (x'' + g e_z) = phi - M dL'', and
-dL'' = -r (q'' - q''_ref) to first order (the winches wind what the cables lose): the tension
-per kilogram is phi_x = phi + M (r (q'' - q''_ref)). This correction is what makes the mass visible at once
-when the payload is heavier than the model says: the EE sinks, and the winches see it. Per
-winch i,
+the tension is linear in the payload mass m: tau = P (m (x'' + g e_z) - w_e), with
+P = d tau / d w the derivative of the tension distribution with respect to the wrench (W^-1 for
+N = 3 cables). The reference model gives, at the desired pose x_rg, phi = P (a_rg + g e_z)
+(tension per kilogram of payload), psi = -P w_e and M = P (W^+)^T (W^-1 W^-T for N = 3). An EE
+off its path by dx has its cables longer by dL = -W^T dx, so P (x'' + g e_z) = phi - M dL'',
+and dL'' = -r (q'' - q''_ref) to first order (the winches wind what the cables lose): the
+tension per kilogram is phi_x = phi + M (r (q'' - q''_ref)). This correction is what makes the
+mass visible at once when the payload is heavier than the model says: the EE sinks, and the
+winches see it. Per winch i,
 
     zeta_i - r_i psi_i = m r_i phi_x,i + J_i q''_i + f_v,i q'_i,
 
-1 + 2 N unknowns theta = (m, J_1..N, f_v,1..N) shared by N equations at each instant (seven
-and three for the paper's robot). Every
-signal passes through the same filter F(s) = 1 / (T s + 1)^2, so that no signal is
-differentiated: F[s q] = (F1[q] - F[q]) / T, with F1 = 1 / (T s + 1) the filter's first stage,
-gives the filtered speed from the encoder angle, and F[s q'] the filtered acceleration from the
-measured speed. The filtered equations are exact wherever the unfiltered ones are.
+1 + 2 N unknowns theta = (m, J_1..N, f_v,1..N) shared by N equations at each instant (seven and
+three for the paper's robot). Every signal passes through the same filter
+F(s) = 1 / (T s + 1)^2, so that no signal is differentiated: F[s q] = (F1[q] - F[q]) / T, with
+F1 = 1 / (T s + 1) the filter's first stage, gives the filtered speed from the encoder angle,
+and F[s q'] the filtered acceleration from the measured speed. The filtered equations are exact
+wherever the unfiltered ones are.
 
 The unknowns are estimated relative to their initial values, theta_k / theta_k,0, by recursive
 least squares with exponential forgetting (lambda in (0, 1], one update every
@@ -41,8 +41,8 @@ its relative standard deviation is below ``rsd_max`` and held otherwise, clipped
 
 Not observable from these signals: the cable stiffness E A (it does not enter the winch
 equation at rest or in motion once tau is eliminated), the exit points and the drum radii
-(only the products m r_i appear). Everything runs on plain floats, in the same order of operations
-for every N (a loop over the winches).
+(only the products m r_i appear). Everything runs on plain floats, in the same order of
+operations for every N (a loop over the winches).
 """
 from __future__ import annotations
 
@@ -199,8 +199,8 @@ class EstimatorState(NamedTuple):
     """Everything the estimator carries from one communication point to the next.
 
     ``filters`` holds, per channel of :data:`CHANNELS` and winch, the filter's two stages
-    (12 N floats); ``info`` the information matrix R = P^-1 row-major ((1 + 2 N)^2 floats), ``vector``
-    b = R theta, ``theta`` the relative estimates and ``variance`` the diagonal of P,
+    (12 N floats); ``info`` the information matrix R = P^-1 row-major ((1 + 2 N)^2 floats),
+    ``vector`` b = R theta, ``theta`` the relative estimates and ``variance`` the diagonal of P,
     ``residual_var`` s^2 and ``residual_weight`` the weight of the innovations it averages
     (the initial s^2 = 1 counts as one), ``since_update`` the time since the last update and
     ``elapsed`` since the first step [s], and
