@@ -131,7 +131,8 @@ def test_feed_forward_tensions_reproduce_the_path_acceleration(t, method):
     dy, tau = rb.rigid_rhs(t, y, [0.0] * (p.n + 6), p)
     np.testing.assert_allclose(tau, ff.tensions, rtol=1e-9)
     assert np.linalg.norm(np.array(dy[3:6]) - a_g) < 1e-9 * scale
-    assert np.linalg.norm(R @ dy[10:13] - np.array(s.alpha)) < 1e-9 * (np.linalg.norm(s.alpha) + 1.0)
+    alpha_plant = R @ dy[10:13]
+    assert np.linalg.norm(alpha_plant - s.alpha) < 1e-9 * (np.linalg.norm(s.alpha) + 1.0)
 
 
 @pytest.mark.parametrize("t", SAMPLES[:2])
@@ -171,7 +172,8 @@ def test_elasto_static_lengths_hold_the_platform_at_the_desired_pose_at_rest():
 
 def test_state_length_rates_match_the_motion_of_the_platform():
     p = cogiro()
-    y = rb.state_from_pose(rb.Pose((0.1, -0.2, 2.3), rotation.from_rotation_vector((0.1, 0.2, -0.1))),
+    pose = rb.Pose((0.1, -0.2, 2.3), rotation.from_rotation_vector((0.1, 0.2, -0.1)))
+    y = rb.state_from_pose(pose,
                            [0.0] * p.n, p, velocity=(0.3, -0.2, 0.1), omega=(0.2, -0.3, 0.4))
     dy = rb.rigid_rhs(0.0, y, [0.0] * (p.n + 6), p)[0]
     h = 1e-6

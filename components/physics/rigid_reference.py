@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from . import rigid_body, rotation
-from .geometry import cross, dot
+from .geometry import cross
 from .params import ParameterError, PidGains, vector
 from .pid import pid_integrate, pid_output
 from .pose_path import PosePathParams, PoseSample, pose_path
@@ -206,7 +206,8 @@ def elasto_static_lengths(ff: RigidFeedForward, p: rigid_body.RigidBodyParams) -
     return tuple(L * (1.0 - t / p.es) for L, t in zip(ff.lengths, ff.tensions))
 
 
-def elasto_static_reference(ff: RigidFeedForward, p: rigid_body.RigidBodyParams) -> tuple[tuple, tuple]:
+def elasto_static_reference(ff: RigidFeedForward,
+                            p: rigid_body.RigidBodyParams) -> tuple[tuple, tuple]:
     """q_es = q_rg + t L / (ES r) and its rate [rad, rad/s] (paper eqs. 5-6 in six DoF)."""
     es, r = p.es, p.r
     q, qd = [], []
