@@ -249,10 +249,10 @@ class CdprReference(CdprSlave):
         self._write(outputs)
 
     def _save(self):
-        return {"z": list(self._state.internal), "time": self._state.time}
+        return {"z": list(self._state.internal), "model_time": self._state.time}
 
     def _load(self, saved):
-        self._state = reference.ReferenceState(float(saved["time"]), list(saved["z"]))
+        self._state = reference.ReferenceState(float(saved["model_time"]), list(saved["z"]))
         self._estimates = None
         self._ff = None
 

@@ -715,9 +715,14 @@ class GuardedSlave(Fmi2Slave):
 
     def _snapshot_fmu_state(self):
         """The body of :meth:`_get_fmu_state`, unguarded: it raises what goes wrong."""
+        internal = self._internal()
+        clash = sorted(set(internal) & set(self._STATE_KEYS))
+        if clash:  # a slave's own entry would overwrite the base's (and be lost on restore)
+            raise RuntimeError(f"{type(self).__name__}._internal() uses the reserved state "
+                               f"entries {clash}")
         return self.table.snapshot({"time": self._time, "failure": self.failure,
                                     "ready": self.ready, "initializing": self._initializing,
-                                    **self._internal()})
+                                    **internal})
 
     @guarded(False, sticky=False)
     def _set_fmu_state(self, state) -> bool:

@@ -146,7 +146,7 @@ def test_lifecycle_100_steps(paths, name):
     fmu = Raw(paths[name], f"{name}_life").init()
     for k in range(100):
         fmu.fmu.doStep(k * 1e-3, 1e-3)
-    out = fmu.get(*[u.variable.name for u in fmu.md.outputs])
+    out = fmu.get(*[u.variable.name for u in fmu.md.outputs if u.variable.type == "Real"])
     assert np.all(np.isfinite(out))
     fmu.close()
 
@@ -217,7 +217,8 @@ def test_get_set_and_serialized_state_are_bit_identical(paths, name, values):
     init = {"model": 2} if name == "CdprReference" else {}
     fmu = Raw(paths[name], f"{name}_state").init(**init)
     fmu.set(values)
-    outputs = [u.variable.name for u in fmu.md.outputs]
+    outputs = [u.variable.name for u in fmu.md.outputs if u.variable.type == "Real"]
+    flags = [fmu.vr[u.variable.name] for u in fmu.md.outputs if u.variable.type == "Boolean"]
     for k in range(20):
         fmu.fmu.doStep(k * 1e-3, 1e-3)
     state = fmu.fmu.getFMUstate()
@@ -227,7 +228,7 @@ def test_get_set_and_serialized_state_are_bit_identical(paths, name, values):
         rows = []
         for k in range(20, 120):
             fmu.fmu.doStep(k * 1e-3, 1e-3)
-            rows.append(fmu.get(*outputs))
+            rows.append((fmu.get(*outputs), fmu.fmu.getBoolean(flags) if flags else []))
         return rows
 
     first = run()
