@@ -56,6 +56,9 @@ FMUS = {"CdprReference": "cdpr_reference", "CdprPid": "cdpr_pid", "CdprPlant": "
 DEFAULT_OUT = Path("fmus")
 #: What of this package may go into an FMU (the import graph picks from it).
 _CANDIDATES = ("__init__.py", "fmi_support.py", "pythonfmu_api.py", "cdpr_variables.py", "physics")
+#: The module of the robot an FMU is built for: the build writes its own into the FMU's package
+#: (:func:`robot_module_text`), never into the source tree; its data enter the fingerprint.
+ROBOT_MODULE = "robot_data.py"
 NATIVE = HERE / "native"
 #: Written into every FMU: the fingerprint of the source it was built from.
 FINGERPRINT_MEMBER = "resources/BUILD_FINGERPRINT"
@@ -91,14 +94,35 @@ def _source_files() -> list[Path]:
     return sorted(files)
 
 
-def source_fingerprint() -> str:
+def default_robot() -> dict:
+    """The robot of ``components/robot_data.py`` (the paper's), read afresh from the file."""
+    import runpy
+    return runpy.run_path(str(HERE / ROBOT_MODULE))["ROBOT"]
+
+
+def robot_module_text(robot: dict) -> str:
+    """The ``robot_data.py`` of an FMU built for ``robot`` (the keys of ROBOT in
+    ``components/robot_data.py``): its values repr'd, so that every float is the same float."""
+    lines = [f'"""The robot these FMUs are built for ({robot["name"]}), written by the build from '
+             'its robot file.\n\nStandard library only (it runs inside the FMUs).\n"""',
+             "", 'inf = float("inf")', "", "ROBOT = {"]
+    lines += [f"    {key!r}: {value!r}," for key, value in robot.items()]
+    lines += ["}", "", "#: Number of cables N.", 'N_CABLES = len(ROBOT["exit_points"])', ""]
+    return "\n".join(lines)
+
+
+def source_fingerprint(robot: dict | None = None) -> str:
     """SHA-256 of what an FMU is built from: every source file it may carry (slave modules, glue,
-    physics, C front end), this build script, pythonfmu's version and the building Python's."""
+    physics, C front end), the robot data (``robot``, default :func:`default_robot`: so the
+    default build and one for ``robots/paper.toml`` are the same), this build script,
+    pythonfmu's version and the building Python's."""
     import pythonfmu
 
     digest = hashlib.sha256()
     for f in _source_files():
         digest.update(str(f.relative_to(HERE)).encode() + b"\0" + f.read_bytes())
+    digest.update(b"robot\0" + repr(sorted((default_robot() if robot is None else robot).items()))
+                  .encode())
     digest.update(f"pythonfmu {pythonfmu.__version__}\0python {sys.version}\0{sys.base_prefix}".encode())
     # The binaries an FMU gets: one built before the cross compiler was installed is not current.
     digest.update(f"\0binaries linux64{' win64' if windows_compiler() else ''}".encode())
@@ -110,9 +134,10 @@ def package_name(module: str, fingerprint: str) -> str:
     return f"_{module}_{fingerprint[:12]}"
 
 
-def fmus_up_to_date(out_dir: Path | str = DEFAULT_OUT) -> bool:
-    """True when every FMU exists in ``out_dir`` and was built from the current source."""
-    current = source_fingerprint()
+def fmus_up_to_date(out_dir: Path | str = DEFAULT_OUT, robot: dict | None = None) -> bool:
+    """True when every FMU exists in ``out_dir`` and was built from the current source for the
+    robot data ``robot`` (default: :func:`default_robot`)."""
+    current = source_fingerprint(robot)
     for name in FMUS:
         path = Path(out_dir) / f"{name}.fmu"
         try:
@@ -341,8 +366,9 @@ def import_graph(search_dir: Path, module: str, cls: str,
     return graph
 
 
-def _write_candidates(pkg: Path) -> None:
-    """This package's candidate modules and pythonfmu's runtime modules, in ``pkg``."""
+def _write_candidates(pkg: Path, robot: dict | None = None) -> None:
+    """This package's candidate modules, the robot module (the source tree's, or for ``robot``
+    one written here) and pythonfmu's runtime modules, in ``pkg``."""
     import pythonfmu
 
     for name in (*_CANDIDATES, *[f"{m}.py" for m in FMUS.values()]):
@@ -351,6 +377,10 @@ def _write_candidates(pkg: Path) -> None:
             shutil.copytree(src, pkg / name, ignore=shutil.ignore_patterns("__pycache__"))
         else:
             shutil.copy2(src, pkg / name)
+    if robot is None:
+        shutil.copy2(HERE / ROBOT_MODULE, pkg / ROBOT_MODULE)
+    else:
+        (pkg / ROBOT_MODULE).write_text(robot_module_text(robot))
     api = pkg / "pythonfmu_api.py"
     relative = re.sub(r"^from pythonfmu\.", "from .pythonfmu.", api.read_text(), flags=re.M)
     absolute = re.findall(r"^\s*(?:from|import) pythonfmu\b.*$", relative, flags=re.M)
@@ -425,12 +455,14 @@ def portable_graph(search_dir: Path, module: str, cls: str) -> ImportGraph:
     return graph
 
 
-def _stage(tmp: Path, module: str, fingerprint: str, embed_python: bool) -> Staged:
-    """Find the slave's import graph, and write the package pythonfmu's builder runs into ``tmp``."""
+def _stage(tmp: Path, module: str, fingerprint: str, embed_python: bool,
+           robot: dict | None = None) -> Staged:
+    """Find the slave's import graph, and write the package pythonfmu's builder runs into ``tmp``
+    (for the robot data ``robot``; None: ``components/robot_data.py``'s)."""
     pkg_name = package_name(module, fingerprint)
     candidates = tmp / "candidates"
     (candidates / pkg_name).mkdir(parents=True)
-    _write_candidates(candidates / pkg_name)
+    _write_candidates(candidates / pkg_name, robot)
     graph = (portable_graph if embed_python else import_graph)(
         candidates, f"{pkg_name}.{module}", _slave_class_name(module))
     shipped = {p.relative_to(candidates).as_posix(): p.read_bytes()
@@ -441,7 +473,10 @@ def _stage(tmp: Path, module: str, fingerprint: str, embed_python: bool) -> Stag
             continue  # the builder imports the installed pythonfmu
         target = tmp / relative
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(HERE / Path(relative).relative_to(pkg_name), target)
+        if relative == f"{pkg_name}/{ROBOT_MODULE}":  # the FMU's own robot
+            target.write_bytes(shipped[relative])
+        else:
+            shutil.copy2(HERE / Path(relative).relative_to(pkg_name), target)
     shutil.rmtree(candidates)
     shim = tmp / f"{pkg_name.lstrip('_')}.py"
     shim.write_text(SHIM.format(package=pkg_name, module=module, cls=_slave_class_name(module)))
@@ -775,12 +810,12 @@ def _forget(shim: Path, pkg: Path) -> None:
 
 def _build_one(name: str, stage: Path, out_dir: Path, fingerprint: str,
                settings: CompilerSettings | None, embed_python: bool,
-               windows_loader: Path | None = None) -> Path:
+               windows_loader: Path | None = None, robot: dict | None = None) -> Path:
     """Stage, build with pythonfmu, compile the front end and repackage one FMU."""
     from pythonfmu import FmuBuilder
 
     module = FMUS[name]
-    staged = _stage(stage, module, fingerprint, embed_python)
+    staged = _stage(stage, module, fingerprint, embed_python, robot)
     _forget(staged.shim, staged.package)  # an FMU of this build, loaded here, is not the source
     try:
         path = Path(FmuBuilder.build_FMU(staged.shim, dest=out_dir / f"{name}.fmu",
@@ -808,7 +843,8 @@ def _build_one(name: str, stage: Path, out_dir: Path, fingerprint: str,
     return path
 
 
-def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) -> dict[str, Path]:
+def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False,
+               robot: dict | None = None) -> dict[str, Path]:
     """Build every FMU into ``out_dir``.
 
     Parameters
@@ -819,6 +855,10 @@ def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) ->
         Put a minimal Python runtime into each FMU (``resources/python``), so that it runs on a
         machine without Python. Needs the C front end and a shared libpython. Where the Windows
         DLL is built too, the Windows embeddable CPython goes into ``resources/python-win64``.
+    robot : dict or None
+        The robot the FMUs are built for (the keys of ``components/robot_data.py``'s ROBOT;
+        ``orchestrator.cdpr.robot_file.fmu_robot`` makes it from a robot file), written as the
+        FMUs' own ``robot_data.py``; None: the source tree's (the paper robot).
 
     Returns
     -------
@@ -827,7 +867,7 @@ def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) ->
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fingerprint = source_fingerprint()
+    fingerprint = source_fingerprint(robot)
     settings, why_not = compiler_settings()
     if settings is None and embed_python:
         raise BuildError(f"--embed-python needs the C front end, which cannot be compiled: {why_not}")
@@ -850,23 +890,55 @@ def build_fmus(out_dir: Path | str = DEFAULT_OUT, embed_python: bool = False) ->
             stage = Path(tmp) / name
             stage.mkdir()
             built[name] = _build_one(name, stage, out_dir, fingerprint, settings, embed_python,
-                                     windows_loader)
+                                     windows_loader, robot)
             logger.info("built %s", built[name])
     return built
 
 
+def robot_build(robot_file: str | None, out: str | None) -> tuple[dict | None, Path, tuple]:
+    """The robot data, the output folder and the notes of a build for ``robot_file`` (None:
+    the source tree's robot, into ``out`` or ``fmus/``); for a robot file, the output folder
+    defaults to the FMU folder of that robot under ``fmus/`` (``fmus/<name>/``, the paper
+    robot's: ``fmus/``).
+
+    Raises
+    ------
+    orchestrator.cdpr.robot_file.RobotFileError
+        With every problem of the file and every way it goes beyond what the FMUs model.
+    """
+    if robot_file is None:
+        return None, Path(out or DEFAULT_OUT), ()
+    from orchestrator.cdpr.fmu_builds import fmu_folder
+    from orchestrator.cdpr.robot_file import fmu_robot, load_robot
+
+    described = fmu_robot(load_robot(robot_file))
+    folder = Path(out) if out is not None else fmu_folder(DEFAULT_OUT, described.data)
+    return described.data, folder, described.notes
+
+
 def main(argv=None) -> int:
-    """Command-line entry: ``python -m components.build [--out DIR] [--embed-python]``."""
+    """Command-line entry: ``python -m components.build [--out DIR] [--robot FILE]
+    [--embed-python]``."""
     parser = argparse.ArgumentParser(description="Build the CDPR FMUs (FMI 2.0 co-simulation).")
-    parser.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default: fmus/)")
+    parser.add_argument("--out", default=None,
+                        help="output folder (default: fmus/; with --robot, that robot's folder "
+                             "under fmus/)")
+    parser.add_argument("--robot", default=None, metavar="FILE",
+                        help="robot description file the FMUs are built for (default: the "
+                             "paper robot)")
     parser.add_argument("--embed-python", action="store_true",
                         help="put a minimal Python runtime into each FMU (runs without Python)")
     args = parser.parse_args(argv)
+    from orchestrator.core.errors import CosimError
     try:
-        built = build_fmus(args.out, embed_python=args.embed_python)
-    except BuildError as exc:
-        sys.stderr.write(f"error: {exc}\n")
-        return 1
+        robot, out, notes = robot_build(args.robot, args.out)
+        for note in notes:
+            sys.stderr.write(f"note: {note}\n")
+        built = build_fmus(out, embed_python=args.embed_python, robot=robot)
+    except (BuildError, CosimError) as exc:
+        for line in str(exc).splitlines() or [""]:
+            sys.stderr.write(f"error: {line}\n")
+        return getattr(exc, "exit_status", 1)
     for path in built.values():
         sys.stdout.write(f"{path}\n")
     return 0

@@ -49,7 +49,7 @@ from typing import ClassVar, NamedTuple
 
 from components.physics import params
 
-from .schema import BadValue, Problems, ScenarioError, Table, number, one_of, read_toml, text
+from .file_checks import BadValue, Problems, ScenarioError, Table, number, one_of, read_toml, text
 
 
 class RobotFileError(ScenarioError):
@@ -125,6 +125,11 @@ class CableData:
     winch_inertia: float
     viscous_friction: float
     torque_limit: float
+    #: The modulus [Pa] and diameter [m] the cable's EA comes from (the file's, else the
+    #: defaults), and whether the file gave EA itself instead.
+    young_modulus: float = params.DEFAULT_YOUNG_MODULUS
+    diameter: float = params.DEFAULT_CABLE_DIAMETER
+    ea_given: bool = False
 
     #: Keys of [cable_defaults] and of a [[cable]], each with its check and the paper's value.
     DEFAULTS: ClassVar[dict] = {
@@ -240,13 +245,20 @@ def _cable_defaults(top: Table) -> CableDefaults:
     return CableDefaults(values, frozenset(table.data))
 
 
-def _axial_rigidity(table: Table, values: dict, given: set) -> float:
+class AxialRigidity(NamedTuple):
+    """A cable's EA [N], and whether the file gave it (else it is E and diameter's)."""
+
+    ea: float
+    given: bool
+
+
+def _axial_rigidity(table: Table, values: dict, given: set) -> AxialRigidity:
     """EA [N]: given, or from E and diameter (``params.cable_stiffness_product``)."""
     if "EA" in given and given & {"E", "diameter"}:
         table.fail("EA", "give either EA or E and diameter, not both")
     if values["EA"] is not None and "EA" in given:
-        return values["EA"]
-    return params.cable_stiffness_product(values["E"], values["diameter"])
+        return AxialRigidity(values["EA"], True)
+    return AxialRigidity(params.cable_stiffness_product(values["E"], values["diameter"]), False)
 
 
 def _cables(top: Table, model: str, defaults: CableDefaults) -> tuple:
@@ -280,7 +292,9 @@ def _cables(top: Table, model: str, defaults: CableDefaults) -> tuple:
                                      "every cable attached at the point")
         name = table.read("name", text, str(k))
         out.append(CableData(name=name, exit_point=exit_point, attachment=attachment,
-                             t_min=values["t_min"], t_max=values["t_max"], ea=ea,
+                             t_min=values["t_min"], t_max=values["t_max"], ea=ea.ea,
+                             young_modulus=values["E"], diameter=values["diameter"],
+                             ea_given=ea.given,
                              damping=values["damping"], law=values["law"],
                              drum_radius=values["drum_radius"],
                              winch_inertia=values["winch_inertia"],
@@ -389,3 +403,61 @@ def shipped_robot(name: str) -> Path | None:
     import importlib.resources
     path = Path(str(importlib.resources.files("orchestrator.robots") / f"{name}.toml"))
     return path if path.is_file() else None
+
+
+#: The keys of the FMUs' robot data (``components/robot_data.py``'s ROBOT), in its order.
+FMU_ROBOT_KEYS = ("name", "source", "exit_points", "mass", "gravity", "E", "diameter", "damping",
+                  "drum_radius", "winch_inertia", "viscous_friction", "torque_limit", "t_min",
+                  "t_max")
+
+
+class FmuRobot(NamedTuple):
+    """The robot data the FMUs are built for (``components/robot_data.py``'s ROBOT, same keys),
+    and what was converted on the way (one line each, naming the file and the key)."""
+
+    data: dict
+    notes: tuple
+
+
+def fmu_robot(robot: RobotDescription) -> FmuRobot:
+    """The FMUs' robot data (:data:`FMU_ROBOT_KEYS`) of a robot description.
+
+    The FMUs model a point-mass platform on N >= 3 cables of one material: E, diameter (or EA)
+    and damping the same for every cable. A cable given by its EA gets E = EA / (pi d^2 / 4)
+    with its diameter (the file's or the default), which ``notes`` says.
+
+    Raises
+    ------
+    RobotFileError
+        With one line per way the robot goes beyond what the FMUs model.
+    """
+    problems = Problems(robot.file, RobotFileError)
+    if robot.model != "point":
+        problems.add("model", f"\"{robot.model}\": the FMUs model a point-mass platform only "
+                     "(model = \"point\")")
+    cables = robot.cables
+    for key, attr in (("E", "young_modulus"), ("diameter", "diameter"), ("EA", "ea"),
+                      ("damping", "damping")):
+        values = [getattr(c, attr) for c in cables]
+        if len(set(values)) > 1:
+            listed = ", ".join(f"{c.name}: {v!r}" for c, v in zip(cables, values))
+            problems.add(f"[[cable]] {key}", f"differs between cables ({listed}); the FMUs take "
+                         "one cable material for every cable")
+    problems.raise_if_any()
+    first = cables[0]
+    notes = ()
+    modulus = first.young_modulus
+    if first.ea_given:
+        area = math.pi * (0.5 * first.diameter) ** 2
+        modulus = first.ea / area
+        notes = (f"{robot.file}: [[cable]] EA: {first.ea!r} N is given; the FMUs take E and "
+                 f"diameter: E = EA / (pi d^2 / 4) = {modulus!r} Pa with d = "
+                 f"{first.diameter!r} m",)
+    data = {"name": robot.name, "source": robot.source,
+            "exit_points": tuple(c.exit_point for c in cables), "mass": robot.mass,
+            "gravity": robot.gravity, "E": modulus, "diameter": first.diameter,
+            "damping": first.damping,
+            **{key: tuple(getattr(c, key) for c in cables)
+               for key in ("drum_radius", "winch_inertia", "viscous_friction", "torque_limit",
+                           "t_min", "t_max")}}
+    return FmuRobot({key: data[key] for key in FMU_ROBOT_KEYS}, notes)

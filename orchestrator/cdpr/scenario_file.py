@@ -1,0 +1,418 @@
+"""Scenario files: their tables as frozen dataclasses, each built by its ``from_table``
+(the shared checks: :mod:`.file_checks`).
+
+Scenario files (every table and key is optional; unknown ones are errors)::
+
+    [scenario]
+    name = "rigid"                      # default: the file name
+    description = "..."
+
+    [fmus]                              # replace an FMU of a role; relative to this file
+    plant = "my_plant.fmu"
+
+    [plant]                             # or pick one of our plant FMUs by name (not both):
+    fmu = "CdprCablePlant"              # CdprPlant (default) | CdprCablePlant (cables with mass)
+
+    [controller]
+    reference_model = "rigid"           # a name of the reference FMU's Enumeration: rigid |
+                                        # elasto_static | elasto_dynamic | elasto_dynamic_open_loop
+    kp = 3.0                            # N.m/rad, scalar or [k1, k2, k3]; also sets the
+    ki = 1.5                            # predictor's copy of the PID in the reference FMU;
+    kd = 1.5                            # default: the paper's gains of the reference model
+    winch_feedforward = false           # beyond the paper: add J qdd_ref + f_v qd_ref to zeta_rg
+
+    [simulation]
+    start_time = 0.0                    # s
+    stop_time = 15.0                    # s
+    step_size = 1e-3                    # s
+    algorithm = "gauss-seidel"          # gauss-seidel | jacobi
+    record = ["plant.tau[1]"]           # extra variables, "instance.variable"
+    time_grid = "exact"                 # exact (t0 + k h) | nanoseconds (as libcosim)
+    initial_inputs = "resolved"         # jacobi only: resolved | zero (as fmpy's SSP runner)
+
+    [robot]                             # set on every FMU that has the parameter
+    m = 20.0
+
+    [estimator]                         # online identification of m, J, f_v (docs/estimator.md);
+    forgetting = 1.0                    # its presence adds CdprEstimator and sets the reference's
+    filter_time = 0.05                  # use_estimates; any CdprEstimator parameter below:
+    update_period = 0.01                # forgetting, filter_time [s], update_period [s],
+    rsd_max = 0.05                      # mass_prior_rsd, winch_prior_rsd, torque_noise [N.m],
+                                        # rsd_max, bound_low, bound_high (the initial estimates:
+                                        # the reference's model)
+
+    [sensing]                           # the plant's encoders: quantization and white noise
+    encoder_counts = 262144             # counts per revolution (0: none)
+    q_noise = 0.0                       # rad, standard deviation
+    qd_noise = 2e-3                     # rad/s, standard deviation
+    seed = 1                            # seeds the noise
+
+    [parameters.plant]                  # any variable of one FMU, by its FMI name
+    "b[1,3]" = 3.5
+
+    [model]                             # the reference FMU's robot model from a parameter
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+from components.physics.params import PAPER_GAINS
+
+from ..core.algorithms import ALGORITHMS, Jacobi
+from ..core.errors import CosimError
+from ..core.execution import Execution, step_count
+from .calibration_file import load_model_parameters
+from .file_checks import (BadValue, Problems, ScenarioError, Table, at_least, flag,
+                          in_unit_interval, number, one_of, positive, read_checked, scalar, text,
+                          whole_at_least_zero)
+from .roles import DEFAULT_ORDER, PLANT_FMUS
+
+ROLE_NAMES = DEFAULT_ORDER
+#: The paper's gains (Kp, Ki, Kd) of each of its reference models, by the name the reference
+#: FMU's Enumeration gives the model (the open-loop reading uses the elasto-dynamic gains).
+MODEL_GAINS = {"rigid": PAPER_GAINS["rigid"], "elasto_static": PAPER_GAINS["elasto_static"],
+               "elasto_dynamic": PAPER_GAINS["elasto_dynamic"],
+               "elasto_dynamic_open_loop": PAPER_GAINS["elasto_dynamic"]}
+GAIN_KEYS = ("kp", "ki", "kd")
+
+
+def gain(value) -> tuple:
+    """Three gains >= 0, one per winch, from a number or a list of three."""
+    values = value if isinstance(value, list) else [value] * 3
+    if len(values) != 3:
+        raise BadValue(f"expected a number or a list of 3 numbers, got {value!r}")
+    out = tuple(number(v) for v in values)
+    if any(v < 0 for v in out):
+        raise BadValue(f"gains must be >= 0, got {value!r}")
+    return out
+
+
+
+# --- scenario files ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Controller:
+    """Reference model and PID gains (one value per winch).
+
+    Gains the scenario leaves out are the paper's gains for its reference model.
+    ``winch_feedforward`` (beyond the paper) sets the reference FMU's parameter of that name:
+    the feed-forward then also inverts the winches, r tau_rg + J qdd_ref + f_v qd_ref.
+    ``reference_model`` is a name of the reference FMU's Enumeration; it is looked up there
+    when the run is prepared.
+    """
+
+    reference_model: str = "rigid"
+    kp: tuple = (PAPER_GAINS["rigid"][0],) * 3
+    ki: tuple = (PAPER_GAINS["rigid"][1],) * 3
+    kd: tuple = (PAPER_GAINS["rigid"][2],) * 3
+    gains_given: bool = False  # the scenario set kp, ki or kd itself
+    winch_feedforward: bool = False
+
+    CHECKS: ClassVar[dict] = {"reference_model": text, "kp": gain, "ki": gain, "kd": gain,
+                              "winch_feedforward": flag}
+
+    @classmethod
+    def from_table(cls, table: Table) -> "Controller":
+        model = table.read("reference_model", text, cls.reference_model)
+        gains = {k: table.read(k, gain, None) for k in GAIN_KEYS if k in table}
+        defaults = MODEL_GAINS.get(model)
+        if defaults is None:
+            if len(gains) < len(GAIN_KEYS) and table.ok("reference_model"):
+                table.fail("reference_model", f"'{model}' is not one of the paper's reference "
+                           f"models ({', '.join(MODEL_GAINS)}), whose gains are the defaults; "
+                           "another model of a replacement reference FMU needs kp, ki and kd")
+            defaults = MODEL_GAINS[cls.reference_model]
+        values = {k: gains.get(k) or (g,) * 3 for k, g in zip(GAIN_KEYS, defaults)}
+        return cls(reference_model=model, gains_given=bool(gains),
+                   winch_feedforward=table.read("winch_feedforward", flag, False), **values)
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """The ``[estimator]`` table: CdprEstimator's settings by its parameter names.
+
+    The table's presence adds the estimator to the system; the reference then uses the
+    estimates (its ``use_estimates``). The initial estimates are the reference's model.
+    """
+
+    settings: dict = field(default_factory=dict)
+
+    CHECKS: ClassVar[dict] = {
+        "forgetting": in_unit_interval, "filter_time": positive(number, "s"),
+        "update_period": positive(number, "s"), "mass_prior_rsd": positive(number),
+        "winch_prior_rsd": positive(number),
+        "torque_noise": positive(number, "N.m"), "rsd_max": positive(number),
+        "bound_low": in_unit_interval, "bound_high": at_least(1.0)}
+
+    @classmethod
+    def from_table(cls, table: Table) -> "Estimator":
+        values = {k: table.read(k, check) for k, check in cls.CHECKS.items() if k in table}
+        return cls({k: v for k, v in values.items() if v is not None})
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """The ``[sensing]`` table: the plant's encoder resolution and measurement noise."""
+
+    encoder_counts: int = 0
+    q_noise: float = 0.0
+    qd_noise: float = 0.0
+    seed: int = 0
+
+    CHECKS: ClassVar[dict] = {"encoder_counts": whole_at_least_zero,
+                              "q_noise": at_least(0.0, "rad"), "qd_noise": at_least(0.0, "rad/s"),
+                              "seed": whole_at_least_zero}
+    #: Key -> the plant's parameter.
+    PLANT_PARAMETERS: ClassVar[dict] = {"encoder_counts": "encoder_counts", "q_noise": "q_noise",
+                                        "qd_noise": "qd_noise", "seed": "noise_seed"}
+
+    @classmethod
+    def from_table(cls, table: Table) -> "Sensing":
+        return cls(**{k: table.read(k, check, getattr(cls, k)) for k, check in cls.CHECKS.items()})
+
+    def plant_values(self) -> dict:
+        """The plant's parameters that differ from the ideal sensors' defaults."""
+        return {self.PLANT_PARAMETERS[k]: getattr(self, k) for k in self.CHECKS
+                if getattr(self, k) != getattr(Sensing, k)}
+
+
+def _record_entry(item) -> tuple[str, str]:
+    inst, dot, name = text(item).partition(".")
+    if not dot or inst not in ROLE_NAMES or not name:
+        raise BadValue(f"'{item}' must be \"instance.variable\" with an instance among "
+                       f"{', '.join(ROLE_NAMES)}")
+    return inst, name
+
+
+def _record(value) -> tuple:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise BadValue(f"expected a list of \"instance.variable\" strings, got {value!r}")
+    return tuple(dict.fromkeys(_record_entry(v) for v in value))  # each once, in order
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Time grid, coupling algorithm and recorded variables."""
+
+    start_time: float = 0.0
+    stop_time: float = 15.0
+    step_size: float = 1e-3
+    algorithm: str = "gauss-seidel"
+    record: tuple = ()
+    time_grid: str = "exact"
+    initial_inputs: str = "resolved"
+
+    #: How each key is checked on its own (a study's [simulation] uses the same checks).
+    CHECKS: ClassVar[dict] = {
+        "start_time": number, "stop_time": number, "step_size": positive(number, "s"),
+        "algorithm": one_of(*ALGORITHMS), "record": _record,
+        "time_grid": one_of(*Execution.TIME_GRIDS), "initial_inputs": one_of(*Jacobi.INITIAL_INPUTS)}
+
+    @classmethod
+    def from_table(cls, table: Table) -> "Simulation":
+        sim = cls(**{k: table.read(k, check, getattr(cls, k)) for k, check in cls.CHECKS.items()})
+        # Each check runs when the keys it compares are good, whatever is wrong elsewhere.
+        times_ok = table.ok("start_time", "stop_time")
+        if times_ok and not sim.stop_time > sim.start_time:
+            table.fail("stop_time", f"{sim.stop_time!r} s is not allowed; it must be > "
+                       f"start_time = {sim.start_time!r} s")
+        elif times_ok and table.ok("step_size"):
+            sim._check_grid(table)
+        if table.ok("step_size", "start_time", "time_grid"):
+            sim._check_nanoseconds(table)
+        if table.ok("algorithm", "initial_inputs") and sim.initial_inputs != "resolved" \
+                and sim.algorithm != "jacobi":
+            table.fail("initial_inputs", f"only the jacobi algorithm takes '{sim.initial_inputs}'; "
+                       "Gauss-Seidel always propagates the values of t0")
+        return sim
+
+    def _check_grid(self, table: Table) -> None:
+        try:
+            n = step_count(self.start_time, self.stop_time, self.step_size)
+        except CosimError as exc:
+            return table.fail("stop_time", str(exc))
+        if n > 10**9:
+            table.fail("step_size", f"{n} steps of {self.step_size!r} s is more than 1e9 steps")
+
+    def _check_nanoseconds(self, table: Table) -> None:
+        if self.time_grid != "nanoseconds":
+            return
+        for key in ("step_size", "start_time"):
+            value = getattr(self, key)
+            ns = value * 1e9
+            if abs(ns - round(ns)) > 1e-6 * max(1.0, abs(ns)) or (key == "step_size" and round(ns) < 1):
+                table.fail(key, f"{value!r} s is not a whole number of nanoseconds, which "
+                           "time_grid = \"nanoseconds\" needs")
+
+
+@dataclass(frozen=True)
+class ScenarioSection:
+    """The ``[scenario]`` table: the scenario's name (default: the file name) and free text."""
+
+    name: str
+    description: str = ""
+
+    KEYS: ClassVar[tuple] = ("name", "description")
+
+    @classmethod
+    def from_table(cls, table: Table, default_name: str) -> "ScenarioSection":
+        return cls(name=table.read("name", text, default_name),
+                   description=table.read("description", text, ""))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole run, as read from a TOML file.
+
+    Attributes
+    ----------
+    name : str
+        Scenario name.
+    description : str
+        Free text.
+    fmus : dict
+        Role -> FMU path chosen by the scenario (roles left out use the defaults).
+    plant_fmu : str
+        Which of our plant FMUs fills the plant role when ``fmus`` names none.
+    controller : Controller
+        Reference model and gains.
+    simulation : Simulation
+        Time grid and algorithm.
+    robot : dict
+        Parameters set on every FMU that has them.
+    parameters : dict
+        Role -> {FMI variable name: value}.
+    estimator : Estimator or None
+        The online identification, None without an ``[estimator]`` table.
+    sensing : Sensing
+        The plant's encoders.
+    model_parameters : dict
+        Reference FMU's {FMI variable name: value} from the ``[model] parameters`` file.
+    source : str
+        File the scenario came from.
+    """
+
+    name: str
+    description: str = ""
+    fmus: dict = field(default_factory=dict)
+    plant_fmu: str = PLANT_FMUS[0]
+    controller: Controller = field(default_factory=Controller)
+    simulation: Simulation = field(default_factory=Simulation)
+    robot: dict = field(default_factory=dict)
+    parameters: dict = field(default_factory=dict)
+    estimator: Estimator | None = None
+    sensing: Sensing = field(default_factory=Sensing)
+    model_parameters: dict = field(default_factory=dict)
+    source: str = "<memory>"
+
+    @property
+    def roles(self) -> tuple:
+        """The roles of its system: reference, pid, plant, and the estimator if it has one."""
+        return tuple(r for r in ROLE_NAMES if r != "estimator" or self.estimator is not None)
+
+
+#: The tables of a scenario file.
+SCENARIO_TABLES = ("scenario", "fmus", "plant", "controller", "simulation", "robot", "parameters",
+                   "model", "estimator", "sensing")
+#: The keys of a [plant] table (scenario or study) and their checks.
+PLANT_CHECKS = {"fmu": one_of(*PLANT_FMUS)}
+
+
+def _fmu_paths(table: Table, base_dir: Path | None) -> dict:
+    out = {}
+    for role in table.data:
+        path = table.read(role, text)
+        if path is not None:
+            p = Path(path)
+            out[role] = str(base_dir / p if base_dir is not None and not p.is_absolute() else p)
+    return out
+
+
+def _parameter_tables(table: Table) -> dict:
+    out = {}
+    for role, data in table.data.items():
+        if role not in ROLE_NAMES:
+            table.problems.add(f"[parameters.{role}]", f"unknown FMU instance '{role}'; "
+                               f"allowed: {', '.join(ROLE_NAMES)}")
+            continue
+        values = table.sub(role)
+        out[role] = {k: values.read(k, scalar) for k in values.data}
+    return out
+
+
+def parse_scenario(data: dict, source: str = "<memory>", base_dir: Path | None = None) -> Scenario:
+    """Build a :class:`Scenario` from parsed TOML, checking every key and value.
+
+    Raises
+    ------
+    ScenarioError
+        With every problem, each naming the file, the key and what is allowed.
+    """
+    problems = Problems(source)
+    scenario = build_scenario(data, problems, source, base_dir)
+    problems.raise_if_any()
+    return scenario
+
+
+def build_scenario(data: dict, problems: Problems, source: str = "<memory>",
+                   base_dir: Path | None = None) -> Scenario:
+    """The :class:`Scenario` of parsed TOML, every problem noted in ``problems``: a value
+    that is bad is left at its default, so that what depends on the FMUs can still be checked."""
+    top = Table(problems, "top level", data, SCENARIO_TABLES)
+    default_name = Path(source).stem if source != "<memory>" else "scenario"
+    meta = ScenarioSection.from_table(top.sub("scenario", ScenarioSection.KEYS), default_name)
+    controller = Controller.from_table(top.sub("controller", Controller.CHECKS))
+    simulation = Simulation.from_table(top.sub("simulation", Simulation.CHECKS))
+    fmus = _fmu_paths(top.sub("fmus", ROLE_NAMES), base_dir)
+    plant = top.sub("plant", PLANT_CHECKS)
+    plant_fmu = plant.read("fmu", PLANT_CHECKS["fmu"])
+    if plant_fmu is not None and "plant" in fmus:
+        plant.fail("fmu", f"'{plant_fmu}' and [fmus] plant = '{fmus['plant']}' both choose the "
+                   "plant FMU; keep one")
+    robot = top.sub("robot")
+    robot_values = {k: robot.read(k, scalar) for k in robot.data}
+    parameters = _parameter_tables(top.sub("parameters"))
+    model = _model_parameters(top.sub("model", ("parameters",)), base_dir)
+    estimator = (Estimator.from_table(top.sub("estimator", Estimator.CHECKS))
+                 if "estimator" in top else None)
+    sensing = Sensing.from_table(top.sub("sensing", Sensing.CHECKS))
+    for where, table in (("[fmus] estimator", fmus), ("[parameters.estimator]", parameters)):
+        if estimator is None and "estimator" in table:
+            problems.add(where, "the scenario has no [estimator] table, so no estimator runs")
+    return Scenario(name=meta.name, description=meta.description, fmus=fmus,
+                    plant_fmu=plant_fmu or PLANT_FMUS[0], controller=controller,
+                    simulation=simulation, robot=robot_values, parameters=parameters,
+                    model_parameters=model, estimator=estimator, sensing=sensing, source=source)
+
+
+def load_scenario(path) -> Scenario:
+    """Read and check a scenario file.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing, is not valid TOML, or has bad keys or values.
+    """
+    problems = Problems(str(path))
+    scenario = read_scenario(path, problems)
+    problems.raise_if_any()
+    return scenario
+
+
+def read_scenario(path, problems: Problems) -> Scenario | None:
+    """The scenario of a file, its problems noted in ``problems`` (:func:`build_scenario`);
+    None when the file cannot be read or is not TOML."""
+    return read_checked(path, build_scenario, "scenario", problems)
+
+
+def _model_parameters(table: Table, base_dir: Path | None) -> dict:
+    given = table.read("parameters", text)
+    if given is None:
+        return {}
+    path = Path(given) if base_dir is None or Path(given).is_absolute() else base_dir / given
+    try:
+        return load_model_parameters(path)
+    except ScenarioError as exc:
+        table.fail("parameters", "; ".join(exc.problems))
+        return {}
