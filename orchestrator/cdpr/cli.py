@@ -14,9 +14,12 @@ logger = logging.getLogger("orchestrator")
 
 
 def _build(args) -> int:
-    from components.build import BuildError, build_fmus
+    from components.build import BuildError, build_fmus, robot_build
+    robot, out, notes = robot_build(args.robot, args.out)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
     try:
-        built = build_fmus(args.out, embed_python=args.embed_python)
+        built = build_fmus(out, embed_python=args.embed_python, robot=robot)
     except BuildError as exc:
         raise CosimError(str(exc)) from None
     for path in built.values():
@@ -258,7 +261,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build the five FMUs",
                        description="Build CdprReference.fmu, CdprPid.fmu, CdprPlant.fmu, "
                                    "CdprEstimator.fmu and CdprCablePlant.fmu.")
-    p.add_argument("--out", default="fmus", help="output folder (default: fmus)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: fmus; with --robot, the robot's folder there: "
+                        "fmus/<robot name>, fmus for the paper robot)")
+    p.add_argument("--robot", metavar="FILE", default=None,
+                   help="robot description file the FMUs are built for (default: the paper "
+                        "robot, robots/paper.toml)")
     p.add_argument("--embed-python", action="store_true",
                    help="put a minimal Python runtime (this Python's libpython and the standard "
                         "library modules the FMUs import) into each FMU, so that it runs on a "

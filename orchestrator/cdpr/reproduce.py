@@ -11,7 +11,6 @@ import importlib.resources
 import json
 import logging
 import os
-import subprocess
 import time
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -19,8 +18,6 @@ from pathlib import Path
 from components.physics.params import DEFAULT_EXIT_POINTS
 
 from . import plotting
-from ..core.child import python_module
-from ..core.errors import CosimError
 from ..core.progress import TaskProgress
 from .outputs import check_output, claim_output, folder_owner
 from .results import Results
@@ -66,20 +63,10 @@ def scenario_path(name: str) -> Path:
 
 
 def ensure_fmus(fmu_dir) -> None:
-    """Build the FMUs into ``fmu_dir`` when one is missing or was built from other source.
-
-    The build runs in a child process, so that its imports do not linger in this one.
-    """
-    from components.build import fmus_up_to_date
-    fmu_dir = Path(fmu_dir)
-    if fmus_up_to_date(fmu_dir):
-        return
-    logger.info("building the FMUs into %s (missing or built from other source)", fmu_dir)
-    proc = subprocess.run(python_module("components.build", "--out", fmu_dir),
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise CosimError(f"building the FMUs into '{fmu_dir}' failed: "
-                         f"{proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
+    """Build the paper robot's FMUs into ``fmu_dir`` when one is missing or was built from
+    other source (the one policy: :func:`.fmu_builds.ensure_fmus`, a child process)."""
+    from .fmu_builds import ensure_fmus as build_if_needed
+    build_if_needed(fmu_dir)
 
 
 def _run_one(args):

@@ -436,10 +436,12 @@ def fmu_robot(robot: RobotDescription) -> FmuRobot:
         problems.add("model", f"\"{robot.model}\": the FMUs model a point-mass platform only "
                      "(model = \"point\")")
     cables = robot.cables
+    differ = set()
     for key, attr in (("E", "young_modulus"), ("diameter", "diameter"), ("EA", "ea"),
                       ("damping", "damping")):
         values = [getattr(c, attr) for c in cables]
-        if len(set(values)) > 1:
+        if len(set(values)) > 1 and not (key == "EA" and differ):  # EA: E's or d's consequence
+            differ.add(key)
             listed = ", ".join(f"{c.name}: {v!r}" for c, v in zip(cables, values))
             problems.add(f"[[cable]] {key}", f"differs between cables ({listed}); the FMUs take "
                          "one cable material for every cable")

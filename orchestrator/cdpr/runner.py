@@ -19,6 +19,7 @@ from ..core.execution import Execution, Outcome
 from ..core.observers import CsvRecorder, ProgressObserver, TimeSeriesObserver
 from ..core.system import check_connections, check_interface
 from .outputs import claim_output
+from .fmu_builds import scenario_fmu_folder
 from .results import Results, error_metrics
 from .roles import cdpr_system
 from .scenario import scenario_parameters, scenario_record
@@ -39,10 +40,18 @@ def _fmu_key(scenario: Scenario, role: str, path) -> str:
 def find_fmus(scenario: Scenario, fmu_dir, problems: Problems) -> dict:
     """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir`` (the plant: the one
     its [plant] fmu names; ``fmu_dir`` None: the scenario must name every role's FMU); every
-    FMU that is not there is noted in ``problems`` and left out."""
+    FMU that is not there is noted in ``problems`` and left out. Ours are those of the
+    scenario's robot (:func:`.fmu_builds.scenario_fmu_folder`: for a robot other than the
+    paper's, in ``fmu_dir/<robot>``, built there when missing or stale)."""
     out = {}
     files = {**DEFAULT_FMU_FILES, "plant": f"{scenario.plant_fmu}.fmu"}
     defaults = [r for r in scenario.roles if r not in scenario.fmus]
+    if defaults and fmu_dir is not None:  # ours for the scenario's robot, built if need be
+        try:
+            fmu_dir = scenario_fmu_folder(scenario, fmu_dir)
+        except CosimError as exc:
+            problems.add("[robot] file", str(exc))
+            return out
     if defaults and fmu_dir is not None and not Path(fmu_dir).is_dir():
         problems.add(f"--fmus {fmu_dir}", f"no such folder, and the FMUs of {', '.join(defaults)} "
                      "are ours from it (run 'cdpr-cosim build' first, or name them in [fmus])")

@@ -106,12 +106,31 @@ def _controller_values(scenario: Scenario, variables_of: dict, out: dict, proble
         out["reference"]["winch_feedforward"] = True
     # The gains go to the PID and to the reference FMU's copy of it (its predictor). A
     # replacement FMU without gain parameters is fine unless the scenario set gains itself.
+    n = cable_count(variables_of)
     for key in GAIN_KEYS:
-        for i, g in enumerate(getattr(c, key), start=1):
+        gains = getattr(c, key)
+        if key not in c.per_winch:
+            gains = gains[:1] * n
+        elif len(gains) != n:
+            problems.add(f"[controller] {key}", f"a list of {len(gains)} gains; the FMUs' robot "
+                         f"has N = {n} cables: give {n} gains (one per winch) or one number")
+            continue
+        for i, g in enumerate(gains, start=1):
             name = f"{GAIN_VARIABLES[key]}[{i}]"
             for inst in ("pid", "reference"):
                 if name in variables_of.get(inst, {}) or (inst == "pid" and c.gains_given):
                     out[inst][name] = g
+
+
+def cable_count(variables_of: dict) -> int:
+    """N, the FMUs' number of cables, from their model descriptions: the elements of the PID's
+    (else the reference's or the plant's) per-winch variables ``Kp[i]``/``q[i]``; 3 when no
+    FMU could be read."""
+    for inst, name in (("pid", "Kp"), ("reference", "Kp"), ("plant", "q")):
+        found = [v for v in variables_of.get(inst, {}) if v.startswith(f"{name}[")]
+        if found:
+            return len(found)
+    return 3
 
 
 def _robot_values(scenario: Scenario, variables_of: dict, out: dict, problems: Problems):

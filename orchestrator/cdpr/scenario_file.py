@@ -30,8 +30,9 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     time_grid = "exact"                 # exact (t0 + k h) | nanoseconds (as libcosim)
     initial_inputs = "resolved"         # jacobi only: resolved | zero (as fmpy's SSP runner)
 
-    [robot]                             # set on every FMU that has the parameter
-    m = 20.0
+    [robot]                             # the robot: its description file (relative to this
+    file = "../../robots/paper4.toml"   # file; default: the paper robot), whose FMUs run it;
+    m = 20.0                            # any other key is set on every FMU that has it
 
     [estimator]                         # online identification of m, J, f_v (docs/estimator.md);
     forgetting = 1.0                    # its presence adds CdprEstimator and sets the reference's
@@ -79,18 +80,18 @@ GAIN_KEYS = ("kp", "ki", "kd")
 
 
 def gain(value) -> tuple:
-    """Three gains >= 0, one per winch, from a number or a list of three."""
+    """Gains >= 0, one per winch: a number (three copies; the run gives every winch of the
+    FMUs' robot that number) or a list (its length checked against the FMUs' N when the run
+    is prepared)."""
     values = value if isinstance(value, list) else [value] * 3
-    if len(values) != 3:
-        raise BadValue(f"expected a number or a list of 3 numbers, got {value!r}")
+    if not values:
+        raise BadValue(f"expected a number or a list of numbers (one per winch), got {value!r}")
     out = tuple(number(v) for v in values)
     if any(v < 0 for v in out):
         raise BadValue(f"gains must be >= 0, got {value!r}")
     return out
 
 
-
-# --- scenario files ----------------------------------------------------------------------
 @dataclass(frozen=True)
 class Controller:
     """Reference model and PID gains (one value per winch).
@@ -108,6 +109,8 @@ class Controller:
     kd: tuple = (PAPER_GAINS["rigid"][2],) * 3
     gains_given: bool = False  # the scenario set kp, ki or kd itself
     winch_feedforward: bool = False
+    #: The gain keys given as a list, one value per winch (the others: one value for all).
+    per_winch: frozenset = frozenset()
 
     CHECKS: ClassVar[dict] = {"reference_model": text, "kp": gain, "ki": gain, "kd": gain,
                               "winch_feedforward": flag}
@@ -124,7 +127,8 @@ class Controller:
                            "another model of a replacement reference FMU needs kp, ki and kd")
             defaults = MODEL_GAINS[cls.reference_model]
         values = {k: gains.get(k) or (g,) * 3 for k, g in zip(GAIN_KEYS, defaults)}
-        return cls(reference_model=model, gains_given=bool(gains),
+        per_winch = frozenset(k for k in gains if isinstance(table.data[k], list))
+        return cls(reference_model=model, gains_given=bool(gains), per_winch=per_winch,
                    winch_feedforward=table.read("winch_feedforward", flag, False), **values)
 
 
@@ -281,6 +285,11 @@ class Scenario:
         Time grid and algorithm.
     robot : dict
         Parameters set on every FMU that has them.
+    robot_file : str or None
+        The robot description file of ``[robot] file`` (absolute); None: the paper robot.
+    robot_data : dict or None
+        The FMUs' robot data of that file (:func:`.robot_file.fmu_robot`): our FMUs are
+        those built for it (:mod:`.fmu_builds`); None: the paper robot.
     parameters : dict
         Role -> {FMI variable name: value}.
     estimator : Estimator or None
@@ -300,6 +309,8 @@ class Scenario:
     controller: Controller = field(default_factory=Controller)
     simulation: Simulation = field(default_factory=Simulation)
     robot: dict = field(default_factory=dict)
+    robot_file: str | None = None
+    robot_data: dict | None = None
     parameters: dict = field(default_factory=dict)
     estimator: Estimator | None = None
     sensing: Sensing = field(default_factory=Sensing)
@@ -317,6 +328,34 @@ SCENARIO_TABLES = ("scenario", "fmus", "plant", "controller", "simulation", "rob
                    "model", "estimator", "sensing")
 #: The keys of a [plant] table (scenario or study) and their checks.
 PLANT_CHECKS = {"fmu": one_of(*PLANT_FMUS)}
+
+
+#: The key of a [robot] table (scenario or study) that names the robot description file.
+ROBOT_FILE_KEY = "file"
+
+
+def robot_file_path(value, base_dir: Path | None) -> str:
+    """``[robot] file``: a path relative to the file that names it, made absolute."""
+    path = Path(text(value))
+    return str((base_dir / path if base_dir is not None and not path.is_absolute()
+                else path).resolve())
+
+
+def _robot_file(table: Table, base_dir: Path | None) -> tuple:
+    """The robot file of ``[robot] file`` and its FMU robot data (None, None: the paper
+    robot); each problem of the file, or of what the FMUs cannot model, one line under the
+    key."""
+    from .robot_file import fmu_robot, load_robot
+
+    path = table.read(ROBOT_FILE_KEY, lambda v: robot_file_path(v, base_dir))
+    if path is None:
+        return None, None
+    try:
+        return path, fmu_robot(load_robot(path)).data
+    except ScenarioError as exc:
+        for line in exc.problems:
+            table.fail(ROBOT_FILE_KEY, line)
+        return None, None
 
 
 def _fmu_paths(table: Table, base_dir: Path | None) -> dict:
@@ -371,7 +410,8 @@ def build_scenario(data: dict, problems: Problems, source: str = "<memory>",
         plant.fail("fmu", f"'{plant_fmu}' and [fmus] plant = '{fmus['plant']}' both choose the "
                    "plant FMU; keep one")
     robot = top.sub("robot")
-    robot_values = {k: robot.read(k, scalar) for k in robot.data}
+    robot_file, robot_data = _robot_file(robot, base_dir)
+    robot_values = {k: robot.read(k, scalar) for k in robot.data if k != ROBOT_FILE_KEY}
     parameters = _parameter_tables(top.sub("parameters"))
     model = _model_parameters(top.sub("model", ("parameters",)), base_dir)
     estimator = (Estimator.from_table(top.sub("estimator", Estimator.CHECKS))
@@ -382,7 +422,8 @@ def build_scenario(data: dict, problems: Problems, source: str = "<memory>",
             problems.add(where, "the scenario has no [estimator] table, so no estimator runs")
     return Scenario(name=meta.name, description=meta.description, fmus=fmus,
                     plant_fmu=plant_fmu or PLANT_FMUS[0], controller=controller,
-                    simulation=simulation, robot=robot_values, parameters=parameters,
+                    simulation=simulation, robot=robot_values, robot_file=robot_file,
+                    robot_data=robot_data, parameters=parameters,
                     model_parameters=model, estimator=estimator, sensing=sensing, source=source)
 
 

@@ -21,7 +21,8 @@ Study files (unknown tables and keys are errors, as in scenario files)::
     fmu = "CdprCablePlant"                # scenario's [plant] table says (same key and rule)
 
     [robot]                               # optional: set on top of every scenario's [robot]
-    rho_cable = 7850.0                    # (same rules as there)
+    rho_cable = 7850.0                    # (same rules as there; file = "..." relative to
+                                          # this file runs every scenario on that robot)
 
     [[vary]]                              # one table per varied quantity
     parameter = "plant.m"                 # "instance.FMI name" (plant, reference, pid) or
@@ -49,7 +50,8 @@ from typing import ClassVar
 from .calibration_file import CalibrationSettings
 from .file_checks import (BadValue, Problems, ScenarioError, Table, number, one_of, positive,
                           read_checked, scalar, text, whole)
-from .scenario_file import GAIN_KEYS, PLANT_CHECKS, ROLE_NAMES, Controller, Sensing, Simulation
+from .scenario_file import (GAIN_KEYS, PLANT_CHECKS, ROBOT_FILE_KEY, ROLE_NAMES, Controller,
+                            Sensing, Simulation, robot_file_path)
 
 DRAWS = ("uniform", "normal", "grid")
 
@@ -380,7 +382,12 @@ def build_study(data: dict, problems: Problems, source: str = "<memory>",
                  in (("simulation", Simulation.CHECKS), ("sensing", Sensing.CHECKS),
                      ("plant", PLANT_CHECKS))}
     robot = top.sub("robot")
-    robot_overrides = {k: robot.data[k] for k in robot.data if robot.read(k, scalar) is not None}
+    robot_overrides = {k: robot.data[k] for k in robot.data if k != ROBOT_FILE_KEY
+                       and robot.read(k, scalar) is not None}
+    if ROBOT_FILE_KEY in robot:  # relative to the study file; checked with each scenario
+        path = robot.read(ROBOT_FILE_KEY, lambda v: robot_file_path(v, base_dir))
+        if path is not None:
+            robot_overrides[ROBOT_FILE_KEY] = path
     vary = _vary_entries(problems, data.get("vary", []))
     calibration = (CalibrationSettings.from_table(top.sub("calibration", CalibrationSettings.CHECKS),
                                                   base_dir) if "calibration" in data else None)
