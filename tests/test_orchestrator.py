@@ -343,7 +343,7 @@ BAD = [
     ("[simulation]\nalgorithm = 'euler'\n", "allowed values: gauss-seidel, jacobi"),
     ("[controller]\nreference_model = 'flexible'\n",
      "'flexible' is not one of the paper's reference models (rigid, elasto_static"),
-    ("[controller]\nkp = [1.0, 2.0]\n", "list of 3 numbers"),
+    ("[controller]\nkp = []\n", "a list of numbers (one per winch)"),
     ("[controller]\nkp = -1.0\n", "gains must be >= 0"),
     ("[controller]\nwinch_feedforward = 1\n", "[controller] winch_feedforward: expected true or false"),
     ("[parameters.robot]\nm = 2.0\n", "unknown FMU instance 'robot'"),
