@@ -34,7 +34,8 @@ from .physics import params as defaults
 from .physics.params import HelixParams, PidGains, all_finite
 from .physics import reference
 from .physics.geometry import GeometryError, cable_vectors
-from .physics.tension import DISTRIBUTION_METHODS
+from .physics import tension
+from .physics.tension import DISTRIBUTION_METHODS, NO_UPPER_BOUND
 from .physics.trajectory import start_point
 from .pythonfmu_api import Boolean, Fmi2Causality, Fmi2Status, Fmi2Variability
 from .robot_data import ROBOT
@@ -47,9 +48,6 @@ REFERENCE_MODEL = Enumeration("ReferenceModel", "reference model of paper §2",
 TENSION_METHOD = Enumeration("TensionMethod", "tension distribution of a redundant robot",
                              tuple((name, entry.description)
                                    for name, entry in DISTRIBUTION_METHODS.items()))
-#: A t_max at or above this value [N] means no upper bound (inf), which a model description
-#: cannot hold as a start value.
-NO_UPPER_BOUND = 1e30
 
 
 class CdprReference(CdprSlave):
@@ -189,12 +187,15 @@ class CdprReference(CdprSlave):
         t.depends_initially(["x_model"], [*helix, *elastic, "q0"])
         t.depends_initially(["zeta_rg"], [*helix, *elastic, "q0", "J", "f_v", "c_damp",
                                           "winch_feedforward"])
-        # A redundant robot's tensions come from the distribution within the bounds.
-        bounds = ["t_min", "t_max", "tension_method"] if self.n_cables > 3 else []
-        for name in ("tau_rg", "tau_per_kg", "tau_wrench", "tau_accel_gain", "q_ref", "qd_ref",
-                     "x_model", "zeta_rg"):
-            if bounds:
+        # A redundant robot's tensions come from the distribution within the bounds; its active
+        # set, which P = dt/dw and the bounds' share of tau_wrench = tau_rg - m tau_per_kg are
+        # of, depends on the whole wrench (the loads).
+        if self.n_cables > 3:
+            bounds = ["t_min", "t_max", "tension_method"]
+            for name in ("tau_rg", "tau_per_kg", "tau_wrench", "tau_accel_gain", "q_ref",
+                         "qd_ref", "x_model", "zeta_rg"):
                 t.depends_initially([name], bounds)
+            t.depends_initially(["tau_per_kg", "tau_wrench", "tau_accel_gain"], loads)
         t.depends_initially(["tensions_feasible"], [*helix, *loads, "t_min", "t_max",
                                                     "tension_method"])
 
@@ -205,7 +206,7 @@ class CdprReference(CdprSlave):
         self.l0[:] = cable_vectors(start_point(helix), self.table.value("b"))[0]
         robot = dataclasses.replace(
             robot_from_table(self.table, tuple(self.l0)), t_min=tuple(self.t_min),
-            t_max=tuple(v if v < NO_UPPER_BOUND else math.inf for v in self.t_max))
+            t_max=tuple(tension.upper_bound(v) for v in self.t_max))
         return reference.ReferenceParams(
             robot=robot, helix=helix, gains=PidGains(kp=self.kp, ki=self.ki, kd=self.kd),
             f_ext=self.f_ext, h_max=self.h_max[0], cond_max=self.cond_max[0],

@@ -113,6 +113,16 @@ class TensionMargin(NamedTuple):
     message: str
 
 
+#: A model description holds no infinite start value well: an upper tension bound at or above
+#: this [N] means "no upper bound" (the reference FMU's t_max[i], and who reads it).
+NO_UPPER_BOUND = 1e30
+
+
+def upper_bound(value: float) -> float:
+    """An upper tension bound [N] as the distributions take it: inf from :data:`NO_UPPER_BOUND` on."""
+    return math.inf if value >= NO_UPPER_BOUND else float(value)
+
+
 class DistributionMethod(NamedTuple):
     """An entry of ``DISTRIBUTION_METHODS``: the name, the function, a one-line description."""
 

@@ -109,3 +109,53 @@ def path_margin(exit_points, mass: float, gravity: float, t_min, t_max, times, p
     if run is not None:
         outside.append(tuple(run))
     return PathMargin(smallest, at[0], at[1], len(indices), tuple(outside))
+
+
+class RunRobot(NamedTuple):
+    """The robot a run's reference FMU models (its parameters as the run set them)."""
+
+    exit_points: tuple  # N rows of 3 floats [m]
+    mass: float  # kg
+    gravity: float  # m/s^2, along -z
+    t_min: tuple  # N floats [N]
+    t_max: tuple  # N floats [N], inf where unbounded
+
+
+def run_robot(variables: dict, parameters: dict) -> RunRobot | None:
+    """The robot of a run's reference FMU: the start values of its ``b[i,j]``, ``m``, ``g``,
+    ``t_min[i]``, ``t_max[i]`` (fmpy ScalarVariables by name, ``variables``) with the run's
+    ``parameters`` (FMI name -> value) on top; None when it lacks any of them (another
+    reference FMU than ours)."""
+    def value(name):
+        if name in parameters:
+            return float(parameters[name])
+        return float(variables[name].start)
+
+    try:
+        n = 0
+        while f"b[{n + 1},1]" in variables:
+            n += 1
+        if n < 3:
+            return None
+        exit_points = tuple(tuple(value(f"b[{i},{j}]") for j in (1, 2, 3)) for i in range(1, n + 1))
+        return RunRobot(exit_points, value("m"), value("g"),
+                        tuple(value(f"t_min[{i}]") for i in range(1, n + 1)),
+                        tuple(tension.upper_bound(value(f"t_max[{i}]")) for i in range(1, n + 1)))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def run_margin(robot: RunRobot, times, positions, every: int = 10) -> PathMargin:
+    """The margin along a run's recorded desired path ``positions`` [m] at ``times`` [s]; its
+    acceleration by second differences of the recorded positions (numpy.gradient twice; the
+    path is smooth, so the error is of the order of the step squared times its fourth
+    derivative)."""
+    import numpy as np
+
+    t = np.asarray(times, dtype=float)
+    x = np.asarray(positions, dtype=float)
+    if len(t) < 3:
+        return PathMargin(math.nan, math.nan, (math.nan,) * 3, 0, ())
+    a = np.gradient(np.gradient(x, t, axis=0), t, axis=0)
+    return path_margin(robot.exit_points, robot.mass, robot.gravity, robot.t_min, robot.t_max,
+                       t, x.tolist(), a.tolist(), every)

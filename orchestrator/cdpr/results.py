@@ -31,8 +31,19 @@ class Results:
         return len(self.time)
 
     def vector(self, inst: str, name: str) -> np.ndarray:
-        """Columns ``inst.name[1..3]`` stacked as an (N, 3) array."""
+        """Columns ``inst.name[1..3]`` (a 3-vector's coordinates) stacked as an (N, 3) array."""
         return np.column_stack([self.columns[f"{inst}.{name}[{i}]"] for i in (1, 2, 3)])
+
+    def per_cable(self, inst: str, name: str) -> np.ndarray:
+        """Columns ``inst.name[1]``, ``inst.name[2]``, ... (as many as were recorded, one per
+        cable) stacked as an (N, n_cables) array."""
+        out, i = [], 1
+        while f"{inst}.{name}[{i}]" in self.columns:
+            out.append(self.columns[f"{inst}.{name}[{i}]"])
+            i += 1
+        if not out:
+            raise KeyError(f"{inst}.{name}[1]")
+        return np.column_stack(out)
 
     @classmethod
     def from_csv(cls, path) -> "Results":
@@ -71,6 +82,6 @@ def error_metrics(results: Results) -> dict:
 
 def integral_squared_winch_error(results: Results) -> float:
     """∫ Σ_i (q_ref,i − q_i)² dt [rad²·s], trapezoidal over the recorded communication points."""
-    e = results.vector("reference", "q_ref") - results.vector("plant", "q")
+    e = results.per_cable("reference", "q_ref") - results.per_cable("plant", "q")
     trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has trapz only
     return float(trapezoid(np.sum(e ** 2, axis=1), results.time))

@@ -19,6 +19,7 @@ from ..core.execution import Execution, Outcome
 from ..core.observers import CsvRecorder, ProgressObserver, TimeSeriesObserver
 from ..core.system import check_connections, check_interface
 from .outputs import claim_output
+from .path_margin import run_margin, run_robot
 from .fmu_builds import scenario_fmu_folder
 from .results import Results, error_metrics
 from .roles import cdpr_system
@@ -305,13 +306,30 @@ def run_scenario(scenario: Scenario, out_dir, fmu_dir="fmus", progress: bool = T
         run = execute(execution)
     except Interrupted as exc:
         run = Run(exc.outcome, Results(execution.observers[0].series()), execution.system.fmus)
-        summary = _write_summary(scenario, run, out_dir, csv_path)
+        summary = _write_summary(scenario, run, out_dir, csv_path, execution)
         stop = Interrupted(f"run interrupted at t = {run.outcome.time:.6g} s: "
                            f"{summary['rows_recorded']} rows kept in {csv_path}; wrote "
                            f"{out_dir / 'summary.json'} (status interrupted)")
         stop.outcome = run.outcome
         raise stop from None
-    return _write_summary(scenario, run, out_dir, csv_path)
+    return _write_summary(scenario, run, out_dir, csv_path, execution)
+
+
+def path_workspace(run: Run, execution: Execution) -> dict | None:
+    """The tension margin along the run's desired path (:mod:`.path_margin`), for the robot its
+    reference FMU models with the run's parameters; None when the reference FMU is not ours
+    (it has no exit points or tension bounds) or the desired path was not recorded. A path
+    that leaves the wrench-feasible workspace is also logged as a warning."""
+    path = run.fmus.get("reference")
+    if path is None or not len(run.series) or "reference.x_rg[1]" not in run.series.columns:
+        return None
+    robot = run_robot(_model_variables(path, "reference"), execution.parameters.get("reference", {}))
+    if robot is None:
+        return None
+    margin = run_margin(robot, run.series.time, run.series.vector("reference", "x_rg"))
+    if margin.warning():
+        logger.warning("%s", margin.warning())
+    return margin.summary()
 
 
 def _rows_in(csv_path: Path) -> int:
@@ -324,7 +342,8 @@ def _rows_in(csv_path: Path) -> int:
     return max(0, lines - 1)
 
 
-def _write_summary(scenario: Scenario, run: Run, out_dir: Path, csv_path: Path) -> dict:
+def _write_summary(scenario: Scenario, run: Run, out_dir: Path, csv_path: Path,
+                   execution: Execution) -> dict:
     c, sim = scenario.controller, scenario.simulation
     summary = {"command": "run", "scenario": scenario.name, "source": scenario.source,
                "reference_model": c.reference_model,
@@ -339,5 +358,8 @@ def _write_summary(scenario: Scenario, run: Run, out_dir: Path, csv_path: Path) 
     metrics = run.metrics()
     if metrics is not None and run.outcome.status != "interrupted":
         summary["metrics"] = metrics
+        workspace = path_workspace(run, execution)
+        if workspace is not None:
+            summary["path_tension_margin"] = workspace
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
