@@ -47,7 +47,8 @@ def _run(args) -> int:
 def _reproduce(args) -> int:
     from .reproduce import reproduce
     summary = reproduce(args.out, args.fmus, jobs=args.jobs, progress=not args.quiet,
-                        overwrite=args.overwrite)
+                        overwrite=args.overwrite, robot=args.robot,
+                        tension_method=args.tension_method)
     print((Path(args.out) / "table.md").read_text(), end="")
     failed = [n for n, r in summary["results"].items() if r["status"] != "completed"]
     print(f"wrote {Path(args.out) / 'summary.json'} and figures in {args.out} "
@@ -249,6 +250,9 @@ def _payload(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from components.physics.tension import DISTRIBUTION_METHODS
+
+    from .reproduce import SCENARIO_SETS
     from .study.cli import add_study_arguments, add_tune_arguments, at_least_one
     parser = argparse.ArgumentParser(prog="cdpr-cosim", description=(
         "Elasto-dynamic model-based control of a cable-driven parallel robot "
@@ -291,6 +295,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=at_least_one, default=None, metavar="N",
                    help="scenarios run in parallel (default: the number of CPUs, at most one per "
                         "scenario)")
+    p.add_argument("--robot", choices=tuple(SCENARIO_SETS), default="paper",
+                   help="the shipped robot whose scenario set runs (default: paper; paper4: "
+                        "scenarios/paper4/, the redundant robot)")
+    p.add_argument("--tension-method", choices=tuple(DISTRIBUTION_METHODS), default=None,
+                   help="the reference FMU's tension distribution (default: the scenarios'; "
+                        "changes nothing on a robot of 3 cables)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     _overwrite_argument(p)
     p.set_defaults(func=_reproduce)

@@ -3,10 +3,15 @@
 Besides the paper's four strategies (scenarios/paper/), it runs the two "beyond the paper"
 strategies of scenarios/beyond/: the elasto-static and elasto-dynamic references with a
 feed-forward that also inverts the winches (``[controller] winch_feedforward = true``).
+
+With ``robot = "paper4"`` it runs the same six strategies on the redundant robot
+robots/paper4.toml (scenarios/paper4/), with the reference FMU's tension distribution
+``tension_method`` (default: the FMU's, qp).
 """
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib.resources
 import json
 import logging
@@ -15,13 +20,14 @@ import time
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from components.physics.params import DEFAULT_EXIT_POINTS
 from components.physics.reference import MODELS
+from components.physics.tension import DISTRIBUTION_METHODS
 
 from . import plotting
 from ..core.progress import TaskProgress
 from .outputs import check_output, claim_output, folder_owner
 from .results import Results
+from .robot_file import fmu_robot, load_robot, shipped_robot
 from .runner import RUN_FILES, run_scenario
 from .schema import MODEL_GAINS, load_scenario
 
@@ -45,6 +51,11 @@ PAPER = {name: dict(cls.paper) for name, cls in MODELS.items() if cls.paper}
 INDEPENDENT = {name: dict(cls.independent) for name, cls in MODELS.items() if cls.independent}
 
 
+#: The shipped robots reproduce runs the six strategies on: robot name -> the scenario folders
+#: (under scenarios/) of the paper's four strategies and of the two beyond it.
+SCENARIO_SETS = {"paper": ("paper", "beyond"), "paper4": ("paper4", "paper4")}
+
+
 def paper_scenario_dir() -> Path:
     """Folder of the shipped paper scenarios."""
     return Path(str(importlib.resources.files("orchestrator.scenarios") / "paper"))
@@ -55,21 +66,40 @@ def beyond_scenario_dir() -> Path:
     return Path(str(importlib.resources.files("orchestrator.scenarios") / "beyond"))
 
 
-def scenario_path(name: str) -> Path:
-    """Scenario file of a strategy of :data:`ALL_STRATEGIES`."""
-    return (beyond_scenario_dir() if name in BEYOND else paper_scenario_dir()) / f"{name}.toml"
+def scenario_path(name: str, robot: str = "paper") -> Path:
+    """Scenario file of a strategy of :data:`ALL_STRATEGIES` on a robot of
+    :data:`SCENARIO_SETS`."""
+    paper, beyond = SCENARIO_SETS[robot]
+    folder = beyond if name in BEYOND else paper
+    return Path(str(importlib.resources.files("orchestrator.scenarios") / folder)) / f"{name}.toml"
 
 
-def ensure_fmus(fmu_dir) -> None:
-    """Build the paper robot's FMUs into ``fmu_dir`` when one is missing or was built from
-    other source (the one policy: :func:`.fmu_builds.ensure_fmus`, a child process)."""
+def ensure_fmus(fmu_dir, robot: str = "paper") -> None:
+    """Build the FMUs of the shipped robot ``robot`` under ``fmu_dir`` (the paper's: into
+    ``fmu_dir`` itself) when one is missing or was built from other source (the one policy:
+    :func:`.fmu_builds.ensure_fmus`, a child process), once, before the runs share them."""
     from .fmu_builds import ensure_fmus as build_if_needed
-    build_if_needed(fmu_dir)
+    if robot == "paper":
+        build_if_needed(fmu_dir)
+        return
+    robot_file = shipped_robot(robot)
+    build_if_needed(fmu_dir, robot_file, fmu_robot(load_robot(robot_file)).data)
+
+
+def with_tension_method(scenario, method: str | None):
+    """``scenario`` with the reference FMU's ``tension_method`` set to ``method`` (a name of
+    :data:`~components.physics.tension.DISTRIBUTION_METHODS`; the FMU's Enumeration has their
+    order); None: unchanged."""
+    if method is None:
+        return scenario
+    parameters = {inst: dict(values) for inst, values in scenario.parameters.items()}
+    parameters.setdefault("reference", {})["tension_method"] = list(DISTRIBUTION_METHODS).index(method)
+    return dataclasses.replace(scenario, parameters=parameters)
 
 
 def _run_one(args):
-    name, scenario_path, out_dir, fmu_dir, overwrite = args
-    scenario = load_scenario(scenario_path)
+    name, scenario_path, out_dir, fmu_dir, overwrite, method = args
+    scenario = with_tension_method(load_scenario(scenario_path), method)
     return name, run_scenario(scenario, out_dir, fmu_dir, progress=False, overwrite=overwrite)
 
 
@@ -77,21 +107,26 @@ def _fmt(value, digits=2):
     return "–" if value is None else f"{value:.{digits}f}"
 
 
-def write_table(results: dict, path) -> str:
-    """Markdown table: ours beside the paper's numbers and those of an independent implementation.
+def write_table(results: dict, path, robot: str = "paper") -> str:
+    """Markdown table: ours beside the paper's numbers and those of an independent implementation
+    (the paper robot), or beside the smallest tension margin along the path (another robot,
+    which neither the paper nor the independent implementation has).
 
     The strategies beyond the paper follow in a group of their own (a bold row announces it),
     when ``results`` has them.
     """
+    paper_robot = robot == "paper"
     lines = ["| strategy | ours: RMS ‖δp‖ [mm] | ours: RMS δz [mm] | ours: max ‖δp‖ [mm] "
-             "| paper: RMS ‖δp‖ [mm] | independent: RMS ‖δp‖ / δz [mm] |",
-             "|---|---|---|---|---|---|"]
+             + ("| paper: RMS ‖δp‖ [mm] | independent: RMS ‖δp‖ / δz [mm] |" if paper_robot
+                else "| smallest tension margin along the path [N] |"),
+             "|---|---|---|---|---|---|" if paper_robot else "|---|---|---|---|---|"]
     names = list(STRATEGIES)
     if any(n in results for n in BEYOND):
         names += [None, *BEYOND]
     for name in names:
         if name is None:
-            lines.append("| **beyond the paper: winch feed-forward** | | | | | |")
+            lines.append("| **beyond the paper: winch feed-forward** | | | | |"
+                         + (" |" if paper_robot else ""))
             continue
         r = results.get(name, {})
         dn = INDEPENDENT.get(name, {})
@@ -100,10 +135,14 @@ def write_table(results: dict, path) -> str:
             err = r.get("error") or {}
             label += f" (**run failed at t = {err.get('time')} s; partial**)"
         d = 3 if name in BEYOND else 2  # the errors beyond the paper are below 0.1 mm
-        lines.append(
-            f"| {label} | {_fmt(r.get('rms_norm_mm'), d)} | {_fmt(r.get('rms_z_mm'), d)} "
-            f"| {_fmt(r.get('max_norm_mm'), d)} | {_fmt(PAPER.get(name, {}).get('rms_norm_mm'))} "
-            f"| {_fmt(dn.get('rms_norm_mm'))} / {_fmt(dn.get('rms_z_mm'))} |")
+        ours = (f"| {label} | {_fmt(r.get('rms_norm_mm'), d)} | {_fmt(r.get('rms_z_mm'), d)} "
+                f"| {_fmt(r.get('max_norm_mm'), d)} ")
+        if paper_robot:
+            lines.append(ours + f"| {_fmt(PAPER.get(name, {}).get('rms_norm_mm'))} "
+                         f"| {_fmt(dn.get('rms_norm_mm'))} / {_fmt(dn.get('rms_z_mm'))} |")
+        else:
+            margin = (r.get("path_tension_margin") or {}).get("smallest_margin_N")
+            lines.append(ours + f"| {_fmt(margin if isinstance(margin, float) else None, 1)} |")
     text = "\n".join(lines) + "\n"
     Path(path).write_text(text)
     return text
@@ -122,10 +161,15 @@ def _run_all(tasks, jobs: int, progress: TaskProgress) -> dict:
 
 
 def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool = True,
-              overwrite: bool = False) -> dict:
+              overwrite: bool = False, robot: str = "paper",
+              tension_method: str | None = None) -> dict:
     """Build the FMUs if needed, run the four paper scenarios and the two beyond the paper,
     write summary, table and figures; ``progress``: show each scenario done (a bar on a
     terminal, a line otherwise).
+
+    ``robot`` names the shipped robot (:data:`SCENARIO_SETS`; its FMUs under ``fmu_dir``:
+    :func:`ensure_fmus`), ``tension_method`` the reference FMU's tension distribution (a name
+    of :data:`~components.physics.tension.DISTRIBUTION_METHODS`; None: the scenarios').
 
     ``out_dir`` (and each strategy's run folder in it) is checked before the FMUs are built,
     and claimed for ``reproduce`` (:func:`~.outputs.claim_output`, with ``overwrite``) after:
@@ -140,8 +184,8 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
     started = time.perf_counter()
     # The slowest runs (the elasto-dynamic predictors) first, so that the pool ends together.
     order = sorted(ALL_STRATEGIES, key=lambda n: not n.startswith("elasto_dynamic"))
-    tasks = [(name, str(scenario_path(name)), str(out_dir / name), str(fmu_dir), overwrite)
-             for name in order]
+    tasks = [(name, str(scenario_path(name, robot)), str(out_dir / name), str(fmu_dir), overwrite,
+              tension_method) for name in order]
     jobs = jobs or min(len(tasks), os.cpu_count() or 1)
     check_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir], writes=REPRODUCE_FILES)
     if folder_owner(out_dir) == "reproduce":  # its run folders are used again: check them too
@@ -149,7 +193,7 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
             check_output(out_dir / name, "run", overwrite, inputs=[fmu_dir], writes=RUN_FILES)
     with TaskProgress(len(tasks), "reproduce", "scenario", enabled=progress) as bar:
         bar.note(f"checking the FMUs in {fmu_dir} (built when missing or stale)")
-        ensure_fmus(fmu_dir)
+        ensure_fmus(fmu_dir, robot)
         claim_output(out_dir, "reproduce", overwrite, inputs=[fmu_dir], writes=REPRODUCE_FILES)
         bar.note(f"running {len(tasks)} scenarios, {jobs} at a time")
         runs = _run_all(tasks, jobs, bar)
@@ -161,24 +205,29 @@ def reproduce(out_dir, fmu_dir="fmus", jobs: int | None = None, progress: bool =
         entry.update(status=run["status"], wall_time_s=run["wall_time_s"],
                      reference_model=run["reference_model"], gains=run["gains"],
                      winch_feedforward=run["winch_feedforward"])
+        if "path_tension_margin" in run:
+            entry["path_tension_margin"] = run["path_tension_margin"]
         if run["status"] != "completed":
             entry["error"] = run["error"]
         results[name] = entry
         if run["status"] == "completed":  # the figures show complete runs only
             series[name] = Results.from_csv(run["results_csv"])
     first = runs[STRATEGIES[0]]
-    summary = {"results": results, "paper_strategies": list(STRATEGIES),
-               "beyond_the_paper": list(BEYOND), "paper": PAPER, "independent": INDEPENDENT,
+    paper_robot = robot == "paper"
+    summary = {"robot": robot, "tension_method": tension_method, "results": results,
+               "paper_strategies": list(STRATEGIES), "beyond_the_paper": list(BEYOND),
+               "paper": PAPER if paper_robot else {},
+               "independent": INDEPENDENT if paper_robot else {},
                "step_size_s": first["step_size_s"], "stop_time_s": first["stop_time_s"],
                "algorithm": first["algorithm"], "wall_time_s": time.perf_counter() - started,
                "jobs": jobs}
-    write_table(results, out_dir / "table.md")
+    write_table(results, out_dir / "table.md", robot)
     if series:
         plotting.plot_path(next(iter(series.values())), out_dir / "path_3d.png",
-                           DEFAULT_EXIT_POINTS)
+                           load_robot(shipped_robot(robot)).exit_points)
         plotting.plot_error_norm(series, out_dir / "error_norm.png")
         plotting.plot_error_z(series, out_dir / "error_z.png")
-        plotting.plot_rms_bars({n: results[n] for n in series if "rms_norm_mm" in results[n]}, PAPER,
-                               out_dir / "rms_bars.png")
+        plotting.plot_rms_bars({n: results[n] for n in series if "rms_norm_mm" in results[n]},
+                               summary["paper"], out_dir / "rms_bars.png")
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

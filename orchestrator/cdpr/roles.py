@@ -13,44 +13,64 @@ from __future__ import annotations
 from ..core.system import Connection, Port, System
 
 
-def _ports(names, causalities, unit, type_="Real"):
-    return [Port(f"{n}[{i}]", causalities, unit, type_) for n in names for i in (1, 2, 3)]
+def _ports(names, causalities, unit, n, type_="Real"):
+    return [Port(f"{name}[{i}]", causalities, unit, type_) for name in names for i in range(1, n + 1)]
+
+
+def _square(name, causalities, unit, n):
+    return [Port(f"{name}[{i},{j}]", causalities, unit) for i in range(1, n + 1)
+            for j in range(1, n + 1)]
 
 
 #: Our FMUs that can fill the plant role, by name (file ``<name>.fmu``); the first is the default.
 PLANT_FMUS = ("CdprPlant", "CdprCablePlant")
 
-#: What each role of the CDPR system must provide.
-ROLES = {
-    "reference": (
-        _ports(["x_rg"], ("output",), "m") + _ports(["zeta_rg"], ("output",), "N.m")
-        + _ports(["q_ref"], ("output",), "rad") + _ports(["qd_ref"], ("output",), "rad/s")
-        + _ports(["l0"], ("calculatedParameter", "output"), "m")
-    ),
-    "pid": (
-        _ports(["q_ref", "q_m"], ("input",), "rad") + _ports(["qd_ref", "qd_m"], ("input",), "rad/s")
-        + _ports(["zeta_ff"], ("input",), "N.m") + _ports(["zeta_m"], ("output",), "N.m")
-    ),
-    "plant": (
-        _ports(["zeta"], ("input",), "N.m") + _ports(["q"], ("output",), "rad")
-        + _ports(["qd"], ("output",), "rad/s") + _ports(["x"], ("output",), "m")
-        + _ports(["q_init"], ("parameter",), "rad") + _ports(["l0"], ("parameter",), "m")
-    ),
-    "estimator": (
-        _ports(["zeta_m"], ("input",), "N.m") + _ports(["q_m"], ("input",), "rad")
-        + _ports(["qd_m"], ("input",), "rad/s") + _ports(["tau_per_kg"], ("input",), "N/kg")
-        + _ports(["tau_wrench"], ("input",), "N") + _ports(["qd_ref"], ("input",), "rad/s")
-        + [Port(f"tau_accel_gain[{i},{j}]", ("input",), "1") for i in (1, 2, 3) for j in (1, 2, 3)]
-        + [Port("m_hat", ("output",), "kg")]
-        + _ports(["J_hat"], ("output",), "kg.m2") + _ports(["f_v_hat"], ("output",), "N.m.s/rad")
-    ),
-}
-#: What the reference must provide besides its role when an estimator is connected.
-ESTIMATES_PORTS = ([Port("m_hat", ("input",), "kg")] + _ports(["J_hat"], ("input",), "kg.m2")
-                   + _ports(["f_v_hat"], ("input",), "N.m.s/rad")
-                   + _ports(["tau_per_kg"], ("output",), "N/kg") + _ports(["tau_wrench"], ("output",), "N")
-                   + [Port(f"tau_accel_gain[{i},{j}]", ("output",), "1")
-                      for i in (1, 2, 3) for j in (1, 2, 3)])
+
+def roles(n: int = 3) -> dict:
+    """What each role of the CDPR system of ``n`` cables must provide: role -> ports."""
+    return {
+        "reference": (
+            _ports(["x_rg"], ("output",), "m", 3) + _ports(["zeta_rg"], ("output",), "N.m", n)
+            + _ports(["q_ref"], ("output",), "rad", n) + _ports(["qd_ref"], ("output",), "rad/s", n)
+            + _ports(["l0"], ("calculatedParameter", "output"), "m", n)
+        ),
+        "pid": (
+            _ports(["q_ref", "q_m"], ("input",), "rad", n)
+            + _ports(["qd_ref", "qd_m"], ("input",), "rad/s", n)
+            + _ports(["zeta_ff"], ("input",), "N.m", n) + _ports(["zeta_m"], ("output",), "N.m", n)
+        ),
+        "plant": (
+            _ports(["zeta"], ("input",), "N.m", n) + _ports(["q"], ("output",), "rad", n)
+            + _ports(["qd"], ("output",), "rad/s", n) + _ports(["x"], ("output",), "m", 3)
+            + _ports(["q_init"], ("parameter",), "rad", n) + _ports(["l0"], ("parameter",), "m", n)
+        ),
+        "estimator": (
+            _ports(["zeta_m"], ("input",), "N.m", n) + _ports(["q_m"], ("input",), "rad", n)
+            + _ports(["qd_m"], ("input",), "rad/s", n)
+            + _ports(["tau_per_kg"], ("input",), "N/kg", n)
+            + _ports(["tau_wrench"], ("input",), "N", n) + _ports(["qd_ref"], ("input",), "rad/s", n)
+            + _square("tau_accel_gain", ("input",), "1", n)
+            + [Port("m_hat", ("output",), "kg")]
+            + _ports(["J_hat"], ("output",), "kg.m2", n)
+            + _ports(["f_v_hat"], ("output",), "N.m.s/rad", n)
+        ),
+    }
+
+
+def estimates_ports(n: int = 3) -> list:
+    """What the reference of ``n`` cables must provide besides its role when an estimator is
+    connected."""
+    return ([Port("m_hat", ("input",), "kg")] + _ports(["J_hat"], ("input",), "kg.m2", n)
+            + _ports(["f_v_hat"], ("input",), "N.m.s/rad", n)
+            + _ports(["tau_per_kg"], ("output",), "N/kg", n)
+            + _ports(["tau_wrench"], ("output",), "N", n)
+            + _square("tau_accel_gain", ("output",), "1", n))
+
+
+#: The roles of the paper robot (3 cables).
+ROLES = roles(3)
+#: What the paper robot's reference provides besides its role with an estimator.
+ESTIMATES_PORTS = estimates_ports(3)
 
 #: Gauss-Seidel order of the CDPR system: reference, then PID, then plant (docs/master.md),
 #: then the estimator when there is one.
@@ -59,43 +79,69 @@ DEFAULT_ORDER = ("reference", "pid", "plant", "estimator")
 REQUIRED_ROLES = ("reference", "pid", "plant")
 
 
-def _wire(src, src_names, dst, dst_names):
+def _wire(src, src_names, dst, dst_names, n):
     return [Connection(src, f"{a}[{i}]", dst, f"{b}[{i}]")
-            for a, b in zip(src_names, dst_names) for i in (1, 2, 3)]
+            for a, b in zip(src_names, dst_names) for i in range(1, n + 1)]
 
 
-#: Output-to-input connections exchanged at every communication point.
-DEFAULT_CONNECTIONS = tuple(
-    _wire("reference", ["q_ref", "qd_ref", "zeta_rg"], "pid", ["q_ref", "qd_ref", "zeta_ff"])
-    + _wire("plant", ["q", "qd"], "pid", ["q_m", "qd_m"])
-    + _wire("pid", ["zeta_m"], "plant", ["zeta"])
-    + _wire("pid", ["zeta_m"], "estimator", ["zeta_m"])
-    + _wire("plant", ["q", "qd"], "estimator", ["q_m", "qd_m"])
-    + _wire("reference", ["tau_per_kg", "tau_wrench", "qd_ref"], "estimator",
-            ["tau_per_kg", "tau_wrench", "qd_ref"])
-    + [Connection("reference", f"tau_accel_gain[{i},{j}]", "estimator", f"tau_accel_gain[{i},{j}]")
-       for i in (1, 2, 3) for j in (1, 2, 3)]
-    + [Connection("estimator", "m_hat", "reference", "m_hat")]
-    + _wire("estimator", ["J_hat", "f_v_hat"], "reference", ["J_hat", "f_v_hat"])
-)
-
-#: Values copied once, after the source's initialization and before the target's: the plant
-#: starts with the winches at q_ref(0) and homes its cables on the reference's l0.
-DEFAULT_INIT_COUPLINGS = tuple(_wire("reference", ["q_ref", "l0"], "plant", ["q_init", "l0"]))
+def connections(n: int = 3) -> tuple:
+    """Output-to-input connections of the CDPR system of ``n`` cables, exchanged at every
+    communication point."""
+    return tuple(
+        _wire("reference", ["q_ref", "qd_ref", "zeta_rg"], "pid", ["q_ref", "qd_ref", "zeta_ff"], n)
+        + _wire("plant", ["q", "qd"], "pid", ["q_m", "qd_m"], n)
+        + _wire("pid", ["zeta_m"], "plant", ["zeta"], n)
+        + _wire("pid", ["zeta_m"], "estimator", ["zeta_m"], n)
+        + _wire("plant", ["q", "qd"], "estimator", ["q_m", "qd_m"], n)
+        + _wire("reference", ["tau_per_kg", "tau_wrench", "qd_ref"], "estimator",
+                ["tau_per_kg", "tau_wrench", "qd_ref"], n)
+        + [Connection("reference", f"tau_accel_gain[{i},{j}]", "estimator", f"tau_accel_gain[{i},{j}]")
+           for i in range(1, n + 1) for j in range(1, n + 1)]
+        + [Connection("estimator", "m_hat", "reference", "m_hat")]
+        + _wire("estimator", ["J_hat", "f_v_hat"], "reference", ["J_hat", "f_v_hat"], n)
+    )
 
 
-def connections_among(roles) -> tuple:
-    """The default connections whose source and target are both among ``roles``."""
-    return tuple(c for c in DEFAULT_CONNECTIONS if {c.source, c.target} <= set(roles))
+def init_couplings(n: int = 3) -> tuple:
+    """Values copied once, after the source's initialization and before the target's: the
+    plant starts with the winches at q_ref(0) and homes its cables on the reference's l0."""
+    return tuple(_wire("reference", ["q_ref", "l0"], "plant", ["q_init", "l0"], n))
 
 
-def cdpr_system(fmus: dict) -> System:
-    """The CDPR system with the FMUs of each role (role -> path), wired as in paper Fig. 1;
-    the connections of a role that ``fmus`` leaves out (the estimator) are left out too."""
-    roles = tuple(r for r in DEFAULT_ORDER if r in fmus)
-    interfaces = {role: (f"role '{role}'", ROLES[role]) for role in roles}
+#: The paper robot's connections and initial couplings (3 cables).
+DEFAULT_CONNECTIONS = connections(3)
+DEFAULT_INIT_COUPLINGS = init_couplings(3)
+
+
+def connections_among(roles, n: int = 3) -> tuple:
+    """The default connections (of ``n`` cables) whose source and target are both among
+    ``roles``."""
+    return tuple(c for c in connections(n) if {c.source, c.target} <= set(roles))
+
+
+def cable_count(variables: dict) -> int:
+    """The number of cables N of a CDPR system, from the variables of its FMUs (instance ->
+    names): the reference's q_ref[i] (else the PID's zeta_m[i], the plant's zeta[i]); 3 when
+    none has them (a role's check names what is missing)."""
+    for inst, name in (("reference", "q_ref"), ("pid", "zeta_m"), ("plant", "zeta")):
+        names = variables.get(inst) or {}
+        n = 0
+        while f"{name}[{n + 1}]" in names:
+            n += 1
+        if n:
+            return n
+    return 3
+
+
+def cdpr_system(fmus: dict, n: int = 3) -> System:
+    """The CDPR system of ``n`` cables with the FMUs of each role (role -> path), wired as in
+    paper Fig. 1; the connections of a role that ``fmus`` leaves out (the estimator) are left
+    out too."""
+    present = tuple(r for r in DEFAULT_ORDER if r in fmus)
+    needs = roles(n)
+    interfaces = {role: (f"role '{role}'", needs[role]) for role in present}
     if "estimator" in fmus:
         interfaces["reference"] = ("role 'reference' with an estimator",
-                                   ROLES["reference"] + ESTIMATES_PORTS)
-    return System(fmus=dict(fmus), order=roles, interfaces=interfaces,
-                  connections=connections_among(roles), init_couplings=DEFAULT_INIT_COUPLINGS)
+                                   needs["reference"] + estimates_ports(n))
+    return System(fmus=dict(fmus), order=present, interfaces=interfaces,
+                  connections=connections_among(present, n), init_couplings=init_couplings(n))

@@ -22,7 +22,7 @@ from .outputs import claim_output
 from .path_margin import run_margin, run_robot
 from .fmu_builds import scenario_fmu_folder
 from .results import Results, error_metrics
-from .roles import cdpr_system
+from .roles import cable_count, cdpr_system
 from .scenario import scenario_parameters, scenario_record
 from .schema import Problems, Scenario, read_scenario
 
@@ -122,7 +122,7 @@ def system_problems(scenario: Scenario, fmus: dict, variables: dict, problems: P
     """Note every way in which the FMUs miss their roles: for each FMU a head line under the
     key that chose it, then one line per missing or mismatched variable; then every
     connection between FMUs that fit their roles whose ends differ."""
-    system = cdpr_system(fmus)
+    system = cdpr_system(fmus, cable_count(variables))
     misfits = set()
     for role, (label, ports) in system.interfaces.items():
         if role not in variables:
@@ -208,7 +208,8 @@ def prepare(scenario: Scenario, fmu_dir, out_csv=None, progress: bool = True,
     sim = scenario.simulation
     algorithm = (ALGORITHMS["jacobi"](sim.initial_inputs) if sim.algorithm == "jacobi"
                  else ALGORITHMS[sim.algorithm]())
-    execution = Execution(cdpr_system(fmus), algorithm, sim.start_time, sim.stop_time,
+    execution = Execution(cdpr_system(fmus, cable_count(variables)), algorithm, sim.start_time,
+                          sim.stop_time,
                           sim.step_size, parameters, observers, time_grid=sim.time_grid)
     execution.check(variables)  # the one system check of the run
     return execution

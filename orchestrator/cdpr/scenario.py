@@ -7,28 +7,47 @@ reference FMU's Enumeration ``model``, read from its model description.
 """
 from __future__ import annotations
 
-from .roles import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS
+from .roles import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS, cable_count
 from .schema import GAIN_KEYS, Problems, Scenario, Sensing
 
 __all__ = ["DEFAULT_RECORD", "OPTIONAL_RECORD", "Scenario", "check_reference_model",
            "enumeration_items", "fmu_parameters", "recorded_variables", "scenario_parameters",
            "scenario_record"]
 
-#: Variables always recorded: what the paper's figures need (all part of the role interfaces).
-DEFAULT_RECORD = tuple(
-    [("reference", f"x_rg[{i}]") for i in (1, 2, 3)] + [("plant", f"x[{i}]") for i in (1, 2, 3)]
-    + [("reference", f"q_ref[{i}]") for i in (1, 2, 3)] + [("plant", f"q[{i}]") for i in (1, 2, 3)]
-    + [("pid", f"zeta_m[{i}]") for i in (1, 2, 3)] + [("plant", f"zeta[{i}]") for i in (1, 2, 3)]
-)
-#: Recorded as well when the FMU has them (ours do; a replacement FMU need not).
-OPTIONAL_RECORD = tuple(
-    [("plant", f"tau[{i}]") for i in (1, 2, 3)] + [("reference", f"x_model[{i}]") for i in (1, 2, 3)]
-    + [("estimator", "m_hat"), ("estimator", "m_rsd")]
-    + [("estimator", f"{n}[{i}]") for n in ("J_hat", "f_v_hat") for i in (1, 2, 3)]
-)
-#: The estimator's initial estimates, from the reference's model: (estimator, reference) names.
-INITIAL_ESTIMATES = tuple([("m_init", "m")] + [(f"{e}[{i}]", f"{r}[{i}]") for e, r in
-                          (("J_init", "J"), ("f_v_init", "f_v"), ("r", "r")) for i in (1, 2, 3)])
+def _cables(n):
+    return range(1, n + 1)
+
+
+def default_record(n: int = 3) -> tuple:
+    """Variables always recorded for a robot of ``n`` cables: what the paper's figures need
+    (all part of the role interfaces)."""
+    return tuple(
+        [("reference", f"x_rg[{i}]") for i in (1, 2, 3)] + [("plant", f"x[{i}]") for i in (1, 2, 3)]
+        + [("reference", f"q_ref[{i}]") for i in _cables(n)] + [("plant", f"q[{i}]") for i in _cables(n)]
+        + [("pid", f"zeta_m[{i}]") for i in _cables(n)] + [("plant", f"zeta[{i}]") for i in _cables(n)]
+    )
+
+
+def optional_record(n: int = 3) -> tuple:
+    """Recorded as well when the FMU has them (ours do; a replacement FMU need not)."""
+    return tuple(
+        [("plant", f"tau[{i}]") for i in _cables(n)] + [("reference", f"x_model[{i}]") for i in (1, 2, 3)]
+        + [("estimator", "m_hat"), ("estimator", "m_rsd")]
+        + [("estimator", f"{name}[{i}]") for name in ("J_hat", "f_v_hat") for i in _cables(n)]
+    )
+
+
+def initial_estimates(n: int = 3) -> tuple:
+    """The estimator's initial estimates, from the reference's model: (estimator, reference)
+    names."""
+    return tuple([("m_init", "m")] + [(f"{e}[{i}]", f"{r}[{i}]") for e, r in
+                                      (("J_init", "J"), ("f_v_init", "f_v"), ("r", "r"))
+                                      for i in _cables(n)])
+
+
+#: The paper robot's (3 cables).
+DEFAULT_RECORD, OPTIONAL_RECORD = default_record(3), optional_record(3)
+INITIAL_ESTIMATES = initial_estimates(3)
 #: The reference FMU's parameter that selects the reference model (an Enumeration).
 MODEL_VARIABLE = ("reference", "model")
 #: [controller] gain key -> the name of the PID's (and the reference's) gain variables, per winch.
@@ -122,17 +141,6 @@ def _controller_values(scenario: Scenario, variables_of: dict, out: dict, proble
                     out[inst][name] = g
 
 
-def cable_count(variables_of: dict) -> int:
-    """N, the FMUs' number of cables, from their model descriptions: the elements of the PID's
-    (else the reference's or the plant's) per-winch variables ``Kp[i]``/``q[i]``; 3 when no
-    FMU could be read."""
-    for inst, name in (("pid", "Kp"), ("reference", "Kp"), ("plant", "q")):
-        found = [v for v in variables_of.get(inst, {}) if v.startswith(f"{name}[")]
-        if found:
-            return len(found)
-    return 3
-
-
 def _robot_values(scenario: Scenario, variables_of: dict, out: dict, problems: Problems):
     """[robot] goes to the reference and the plant, wherever the FMU has the parameter."""
     coupled = {(c.target, c.target_var) for c in DEFAULT_INIT_COUPLINGS}
@@ -167,7 +175,7 @@ def _estimator_values(scenario: Scenario, variables_of: dict, out: dict):
     if scenario.estimator is None:
         return
     out["reference"]["use_estimates"] = True
-    for est_name, ref_name in INITIAL_ESTIMATES:
+    for est_name, ref_name in initial_estimates(cable_count(variables_of)):
         value = out["reference"].get(ref_name, _start(variables_of.get("reference", {}), ref_name))
         if value is not None and est_name in variables_of.get("estimator", {}):
             out["estimator"][est_name] = value
@@ -280,8 +288,9 @@ def recorded_variables(scenario: Scenario, variables_of: dict) -> list[tuple[str
 def scenario_record(scenario: Scenario, variables_of: dict, problems: Problems) -> list:
     """:func:`recorded_variables`, every problem noted in ``problems``; a variable of an
     instance missing from ``variables_of`` (its FMU could not be read) is not checked."""
-    out = list(DEFAULT_RECORD)
-    out += [(i, n) for i, n in OPTIONAL_RECORD if n in variables_of.get(i, {})]
+    cables = cable_count(variables_of)
+    out = list(default_record(cables))
+    out += [(i, n) for i, n in optional_record(cables) if n in variables_of.get(i, {})]
     for inst, name in scenario.simulation.record:
         if inst not in variables_of:
             continue
