@@ -441,7 +441,9 @@ def nearest_bounded_tensions(W, w, t_min, t_max, target, max_iterations: int | N
                              ) -> TensionSolution:
     """min ||t - target||^2 subject to W t = w, t_min <= t <= t_max, by a primal active set.
 
-    The strictly convex QP has one solution when (T1) is feasible. The method (Nocedal &
+    The strictly convex QP has one solution when (T1) is feasible. When the nearest tensions
+    with W t = w alone lie within the bounds, they are that solution, returned at once. Else
+    the method (Nocedal &
     Wright, *Numerical Optimization*, 2nd ed., alg. 16.3) keeps a feasible t and a working set
     of cables held at a bound; it starts from the tensions of the margin LP
     (:func:`tension_margin`, feasible when the margin is >= 0) with the cables at a bound in the
@@ -471,6 +473,13 @@ def nearest_bounded_tensions(W, w, t_min, t_max, target, max_iterations: int | N
     m, n = len(rows), len(lo)
     target = list(_finite_vector(target, n, "target tensions"))
     limit = 10 * (n + m) if max_iterations is None else int(max_iterations)
+    # The nearest tensions with no cable at a bound, when they are within the bounds, are the
+    # optimum (the KKT conditions hold with an empty working set): no start point is needed.
+    unbounded, _ = linalg.nearest_solution(rows, w, target)
+    if (math.isfinite(sum(unbounded)) and all(a <= v <= b for v, a, b in zip(unbounded, lo, hi))
+            and max(abs(math.fsum(row[j] * unbounded[j] for j in range(n)) - wi)
+                    for row, wi in zip(rows, w)) <= tol):
+        return TensionSolution(tuple(unbounded), True, "qp", 1, "")
     start = tension_margin(rows, w, lo, hi)
     if not start.margin >= -tol:
         why = start.message or (f"no tensions within the bounds make the wrench: the tension "
