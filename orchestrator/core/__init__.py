@@ -2,7 +2,9 @@
 
 After libcosim's structure:
 
-- :mod:`.slave`: an FMU instance, driven through fmpy's ctypes bindings;
+- :mod:`.protocol`: what the core asks of a slave, whatever its FMI version;
+- :mod:`.slave`: an FMU instance of FMI 2.0 or 3.0, over the ctypes bindings of
+  :mod:`.fmi2_binding` and :mod:`.fmi3_binding`;
 - :mod:`.system`: FMUs, their interfaces and connections, and the checks of both;
 - :mod:`.algorithms`: Gauss-Seidel and Jacobi fixed-step coupling;
 - :mod:`.execution`: owns time, runs the algorithm and calls the observers;

@@ -28,7 +28,7 @@ class _Bus:
     """Latest values of the outputs that connections and observers need, per instance.
 
     Value references and buffers are resolved once at set-up; a read is one fmi2GetReal per
-    instance, a write one fmi2SetReal per instance. Values are plain lists of floats: on a few
+    instance, a write one fmi2SetReal per instance (fmi3GetFloat64 and fmi3SetFloat64 in FMI 3.0). Values are plain lists of floats: on a few
     dozen numbers a step, numpy's per-call overhead would cost more than the copying.
     """
 
@@ -41,7 +41,7 @@ class _Bus:
             reads[inst].extend(names)
         self.read_names = {k: list(dict.fromkeys(v)) for k, v in reads.items()}
         self.position = {k: {n: i for i, n in enumerate(v)} for k, v in self.read_names.items()}
-        self.readers = {k: slaves[k].real_reader([slaves[k].variable(n).valueReference for n in v])
+        self.readers = {k: slaves[k].real_reader([slaves[k].variable(n).value_reference for n in v])
                         for k, v in self.read_names.items()}
         self.steppers = {k: slaves[k].stepper() for k in slaves}
         self.values = {k: [0.0] * len(v) for k, v in self.read_names.items()}
@@ -51,10 +51,10 @@ class _Bus:
             if not incoming:
                 continue
             writer = slaves[inst].real_writer(
-                [slaves[inst].variable(c.target_var).valueReference for c in incoming])
+                [slaves[inst].variable(c.target_var).value_reference for c in incoming])
             sources = [(c.source, self.position[c.source][c.source_var]) for c in incoming]
             self.inputs[inst] = (writer, sources)
-        self.feedthrough = {k: _has_feedthrough(slaves[k], self.read_names[k]) for k in slaves}
+        self.feedthrough = {k: slaves[k].has_feedthrough(self.read_names[k]) for k in slaves}
 
     def read(self, inst):
         if self.read_names[inst]:
@@ -80,20 +80,6 @@ class _Bus:
         return [(inst, self.position[inst][name]) for inst, name in variables]
 
 
-def _has_feedthrough(slave, names) -> bool:
-    """True if any of ``names`` is an output that depends directly on an input."""
-    deps = {}
-    for unknown in slave.fmu.model_description.outputs:
-        deps[unknown.variable.name] = unknown.dependencies
-    for name in names:
-        if name in deps:
-            d = deps[name]
-            # No dependencies attribute means 'may depend on every input' (FMI 2.0 §2.2.8).
-            if d is None or any(v.causality == "input" for v in d):
-                return True
-    return False
-
-
 class Algorithm(ABC):
     """A fixed-step coupling algorithm: ``setup``, then ``initialize``, then ``step``."""
 
@@ -105,7 +91,7 @@ class Algorithm(ABC):
         Parameters
         ----------
         slaves : dict
-            Instance name -> SlaveAdapter.
+            Instance name -> :class:`~.protocol.Slave`.
         connections : sequence of Connection
             Output -> input connections.
         order : sequence of str

@@ -12,7 +12,8 @@ from fmpy import read_model_description
 
 from .archive import verify as verify_archive
 from .errors import CosimError, FmuError, Interrupted, ObserverError
-from .slave import FmuFile, SlaveAdapter
+from .protocol import Slave
+from .slave import FmuFile, open_slave
 from .system import System, check_system
 
 logger = logging.getLogger(__name__)
@@ -121,7 +122,7 @@ class Execution:
         self.parameters = dict(parameters or {})
         self.observers = list(observers)
         self._checked = False
-        self.slaves: dict[str, SlaveAdapter] = {}
+        self.slaves: dict[str, Slave] = {}
         self._files: dict = {}
         if time_grid not in self.TIME_GRIDS:
             raise CosimError(f"time_grid = {time_grid!r}; allowed: {', '.join(self.TIME_GRIDS)}")
@@ -190,7 +191,7 @@ class Execution:
             if path not in self._files:
                 self._files[path] = FmuFile(path)
             try:
-                self.slaves[inst] = SlaveAdapter(inst, self._files[path])
+                self.slaves[inst] = open_slave(inst, self._files[path])
             except Exception as exc:  # fmpy raises a bare Exception for a missing binary
                 raise CosimError(f"FMU '{path}' for instance '{inst}' cannot be loaded: {exc}") from exc
         if not self._checked:  # one check per run: at load unless check() ran before

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .errors import InterfaceError
+from .protocol import base_type
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,8 @@ def check_interface(label: str, ports, variables: dict, fmu_label: str) -> list[
     ports : sequence of Port
         What the interface needs.
     variables : dict
-        Variable name -> fmpy ScalarVariable of the candidate FMU.
+        Variable name -> fmpy ModelVariable (FMI 2.0 or 3.0) of the candidate FMU; FMI 3.0
+        types are compared as their FMI 2.0 base types (Float64 as Real).
     fmu_label : str
         How to name the FMU in the messages.
     """
@@ -86,7 +88,7 @@ def check_interface(label: str, ports, variables: dict, fmu_label: str) -> list[
             problems.append(f"{fmu_label}: {label} needs {port.type} variable '{port.name}' "
                             f"({'/'.join(port.causalities)}, unit {port.unit}), which is missing")
             continue
-        if var.type != port.type:
+        if base_type(var.type) != port.type:
             problems.append(f"{fmu_label}: '{port.name}' is {var.type}, {label} needs {port.type}")
         if var.causality not in port.causalities:
             problems.append(f"{fmu_label}: '{port.name}' has causality '{var.causality}', "
@@ -99,7 +101,8 @@ def check_interface(label: str, ports, variables: dict, fmu_label: str) -> list[
 
 
 def _unit(var):
-    return getattr(var, "unit", None) or (var.declaredType.unit if var.declaredType else None)
+    declared = getattr(var, "declaredType", None)
+    return getattr(var, "unit", None) or (declared.unit if declared else None)
 
 
 def check_connections(connections, variables_of: dict, at_init: bool = False) -> list[str]:
@@ -124,7 +127,7 @@ def check_connections(connections, variables_of: dict, at_init: bool = False) ->
             ends.append(var)
         src, dst = ends
         if src is not None and dst is not None:
-            if src.type != dst.type:
+            if base_type(src.type) != base_type(dst.type):
                 problems.append(f"connection {c}: types differ ({src.type} -> {dst.type})")
             su, du = _unit(src), _unit(dst)
             if su is not None and du is not None and su != du:
