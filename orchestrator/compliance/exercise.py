@@ -1,4 +1,5 @@
-"""Dynamic checks (``cdpr-cosim check --exercise``): run any FMI 2.0 co-simulation FMU.
+"""Dynamic checks (``cdpr-cosim check --exercise``): run any FMI 2.0 or 3.0 co-simulation FMU
+(FMI 3.0: the checks of :mod:`.exercise_fmi3`, the others reported as not exercised).
 
 Each check runs in a subprocess of its own (:mod:`.exercise_worker`) with a timeout, so that an
 FMU that crashes (a signal) or hangs gives a finding naming the call it died in, and the checker
@@ -22,6 +23,10 @@ from .exercise_rules import CHECKS, LOAD, NAMES, RULES
 from .findings import ERROR, SEVERITIES, Finding
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
+#: Why an FMI 3.0 FMU without a CoSimulation interface is skipped rather than failed: the
+#: checks run co-simulation; Scheduled Execution and Model Exchange are not exercised.
+NOT_EXERCISED = ("not exercised: no CoSimulation interface (FMI 3.0 Scheduled Execution and "
+                 "Model Exchange are not exercised)")
 
 
 class CheckResult(NamedTuple):
@@ -120,14 +125,14 @@ def _death(label: str, run: WorkerRun, timeout: float) -> Finding:
 
 
 def run_check(fmu: Path, unzipped: str, check: str, *, timeout: float, seed: int,
-              sequences: int, steps: int) -> CheckResult:
+              sequences: int, steps: int, fmi: int = 2) -> CheckResult:
     """Run one check in a subprocess; a crash, a hang or a worker failure is a finding."""
     label = Path(fmu).name
     with tempfile.TemporaryDirectory(prefix="exercise-") as tmp:
         cfg = {"fmu": str(Path(fmu).resolve()), "unzipped": str(Path(unzipped).resolve()),
                "check": check.split(".", 1)[1],
                "trace": str(Path(tmp, "trace.txt")), "result": str(Path(tmp, "result.json")),
-               "seed": seed, "sequences": sequences, "steps": steps}
+               "seed": seed, "sequences": sequences, "steps": steps, "fmi": fmi}
         run = _run_worker(cfg, tmp, timeout)
     if run.reply is None:
         return check_result(check, [_death(label, run, timeout)])
@@ -150,13 +155,16 @@ def _loadable(fmu: Path):
         md = read_model_description(str(fmu), validate=False)
     except Exception as exc:
         return None, f"cannot read the model description: {exc}"
-    if md.fmiVersion != "2.0":
-        return None, f"fmiVersion {md.fmiVersion!r}: not an FMI 2.0 FMU"
+    if md.fmiVersion != "2.0" and not md.fmiVersion.startswith("3."):
+        return None, f"fmiVersion {md.fmiVersion!r}: not an FMI 2.0 or 3.0 FMU"
     if md.coSimulation is None:
+        if md.fmiVersion.startswith("3."):  # Scheduled Execution or Model Exchange only
+            return None, NOT_EXERCISED
         return None, "no CoSimulation interface"
     import zipfile
     ident = md.coSimulation.modelIdentifier
-    name = f"binaries/{fmpy.platform}/{ident}{fmpy.sharedLibraryExtension}"
+    platform = fmpy.platform if md.fmiVersion == "2.0" else fmpy.platform_tuple
+    name = f"binaries/{platform}/{ident}{fmpy.sharedLibraryExtension}"
     with zipfile.ZipFile(fmu) as z:
         if name not in z.namelist():
             return None, f"no {name}: the FMU cannot run on this platform"
@@ -177,10 +185,17 @@ def exercise_fmu(fmu, *, timeout: float = 30.0, seed: int = 0, sequences: int = 
     fmu = Path(fmu)
     label = fmu.name
     ids = check_ids(checks)
+    fmi = 2
     try:
-        why = _loadable(fmu)[1]
+        md, why = _loadable(fmu)
+        fmi = 3 if md is not None and md.fmiVersion.startswith("3.") else 2
     except Exception as exc:
         why = f"cannot open: {exc}"
+    if why == NOT_EXERCISED:
+        if progress is not None:
+            for i in ids:
+                progress.advance(f"{label} {i} not exercised")
+        return [CheckResult(i, SKIP, [], why) for i in ids]
     if why:
         if progress is not None:
             for i in ids:
@@ -192,7 +207,7 @@ def exercise_fmu(fmu, *, timeout: float = 30.0, seed: int = 0, sequences: int = 
         out = []
         for i in ids:
             out.append(run_check(fmu, unzipped, i, timeout=timeout, seed=seed,
-                                 sequences=sequences, steps=steps))
+                                 sequences=sequences, steps=steps, fmi=fmi))
             if progress is not None:
                 progress.advance(f"{label} {i} {out[-1].outcome}")
     finally:

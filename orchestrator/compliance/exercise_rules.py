@@ -41,7 +41,7 @@ _NON_FINITE = "robustness, beyond FMI 2.0 §2.1.3"
 
 #: rule id -> rule: its severity, the source it rests on, what it requires.
 RULES = {r.id: r for r in (
-    Rule("exercise.load", ERROR, "FMI 2.0 §2.3, §4",
+    Rule("exercise.load", ERROR, "FMI 2.0 §2.3, §4; FMI 3.0 §2.5, §4",
          "the FMU has a co-simulation interface and its binary for this platform loads"),
     Rule("exercise.crash", ERROR, "FMI 2.0 §2.1.3",
          "no FMI call ends the process (a signal or an exit): FMI 2.0 reports a run-time "
@@ -105,6 +105,19 @@ RULES = {r.id: r for r in (
          "fmi2SetupExperiment with a NaN tolerance (toleranceDefined), a NaN startTime or a "
          "NaN stopTime (stopTimeDefined) returns fmi2Error: fmi2OK would let the run go on "
          "with no tolerance or no time"),
+    Rule("exercise.fmi3-legal-call", ERROR, "FMI 3.0 §2.2.3, §4.2",
+         "FMI 3.0: a call the co-simulation state machine allows, with valid arguments, returns "
+         "fmi3OK or fmi3Warning (fmi3InstantiateCoSimulation an instance, not NULL)"),
+    Rule("exercise.fmi3-independent-instances", ERROR, "FMI 3.0 §2.3.1",
+         "FMI 3.0: a second life cycle in the same process gives the outputs of the first, "
+         "bit for bit"),
+    Rule("exercise.fmi3-reset-restores", ERROR, "FMI 3.0 §2.3.6",
+         "FMI 3.0: after fmi3Reset the instance is as after instantiation: a life cycle gives "
+         "the outputs of the first one, bit for bit"),
+    Rule("exercise.fmi3-state-restores", ERROR, "FMI 3.0 §2.3.8",
+         "FMI 3.0: fmi3SetFMUState of a state from fmi3GetFMUState, or from "
+         "fmi3DeserializeFMUState of fmi3SerializeFMUState's bytes (in the same or a fresh "
+         "instance), repeats the outputs that followed it, bit for bit"),
     Rule("exercise.state-bytes-content", WARNING, _STATE,
          "fmi2DeSerializeFMUstate of random bytes of a serialized state's length returns "
          "fmi2Error (FMI 2.0 gives no means to recognise them; a magic number or a checksum "
@@ -175,6 +188,13 @@ CHECKS = {c.id: c for c in (
           "and reset",
           ()),
 )}
+
+#: check name -> the rules its findings rest on for an FMI 3.0 FMU (:mod:`.exercise_fmi3`);
+#: the checks not named here are reported as "not exercised for FMI 3.0".
+FMI3_CHECKS = {"life-cycle": ("exercise.fmi3-legal-call", "exercise.fmi3-independent-instances"),
+               "reset": ("exercise.fmi3-legal-call", "exercise.fmi3-reset-restores"),
+               "state": ("exercise.fmi3-legal-call", "exercise.fmi3-state-restores"),
+               "serialize": ("exercise.fmi3-legal-call", "exercise.fmi3-state-restores")}
 
 #: The pseudo-check reported when the FMU cannot be run at all.
 LOAD = RULES["exercise.load"]

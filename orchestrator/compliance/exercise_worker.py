@@ -859,6 +859,12 @@ CHECKS = {
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     cfg = json.loads(open(argv[0], encoding="utf-8").read())
+    if cfg.get("fmi") == 3:
+        from .exercise_fmi3 import run
+        result = run(cfg)
+        with open(cfg["result"], "w", encoding="utf-8") as f:
+            json.dump(result, f)
+        return 0
     result = {"skipped": None, "findings": []}
     session = Session(cfg)
     try:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from ctypes import byref
 
-from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3FMUState, fmi3Float32, fmi3Float64,
+from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Byte, fmi3FMUState, fmi3Float32, fmi3Float64,
                        fmi3InstanceEnvironment, fmi3Int8, fmi3Int16, fmi3Int32, fmi3Int64,
                        fmi3IntermediateUpdateCallback, fmi3LogMessageCallback, fmi3String,
                        fmi3UInt8, fmi3UInt16, fmi3UInt32, fmi3UInt64, fmi3ValueReference)
