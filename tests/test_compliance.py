@@ -359,7 +359,7 @@ PLANTED = {
                              'dependencies="3 6 9 12 15" dependenciesKind="dependent"'),
     "fmi2.capability-flags": sub('canGetAndSetFMUstate="true"', 'canGetAndSetFMUstate="false"'),
     "fmi2.model-identifier": sub('modelIdentifier="CdprPid"', 'modelIdentifier="Cdpr-Pid"'),
-    "fmi2.version": sub('fmiVersion="2.0"', 'fmiVersion="3.0"'),
+    "fmi2.version": sub('fmiVersion="2.0"', 'fmiVersion="1.0"'),
     "fmi2.schema": sub('causality="input" variability="continuous"',
                        'causality="inlet" variability="continuous"'),
 }

@@ -25,7 +25,7 @@ import pytest
 
 from orchestrator.compliance import check_fmu
 from orchestrator.compliance.exercise import CHECKS, RULES, exercise_fmu
-from orchestrator.compliance.exercise_rules import EVERY_CHECK, LOAD, rules_of
+from orchestrator.compliance.exercise_rules import EVERY_CHECK, FMI3_CHECKS, LOAD, rules_of
 from c_fmu_stubs import C_STATUS_STUBS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -551,7 +551,7 @@ def test_planted_defect_fails_or_warns_exactly_its_checks(lag_dir, d):
 
 
 def test_registry_every_rule_used_and_every_reference_a_rule():
-    used = set(EVERY_CHECK).union(*(c.rules for c in CHECKS.values()))
+    used = set(EVERY_CHECK).union(*(c.rules for c in CHECKS.values()), *FMI3_CHECKS.values())
     assert used <= set(RULES)
     assert set(RULES) - used == {LOAD.id}  # the pseudo-check of an FMU that cannot run
     assert set(RULES).isdisjoint(CHECKS)  # a rule id is never a check id
