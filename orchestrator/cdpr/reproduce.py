@@ -23,12 +23,12 @@ from ..core.progress import TaskProgress
 from .outputs import check_output, claim_output, folder_owner
 from .results import Results
 from .runner import RUN_FILES, run_scenario
-from .schema import MODEL_GAINS, load_scenario
+from .schema import load_scenario
 
 logger = logging.getLogger(__name__)
 
-#: The paper scenarios, one per reference model of the paper (scenarios/paper/<name>.toml).
-STRATEGIES = tuple(MODEL_GAINS)
+#: The paper scenarios, one per reference model of the registry (scenarios/paper/<name>.toml).
+STRATEGIES = tuple(MODELS)
 #: Beyond the paper (scenarios/beyond/<name>.toml): the winch feed-forward.
 BEYOND = ("elasto_static_winch_ff", "elasto_dynamic_winch_ff")
 #: Every strategy reproduce runs, the paper's first.

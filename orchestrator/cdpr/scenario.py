@@ -8,11 +8,12 @@ reference FMU's Enumeration ``model``, read from its model description.
 from __future__ import annotations
 
 from .roles import DEFAULT_CONNECTIONS, DEFAULT_INIT_COUPLINGS
-from .schema import GAIN_KEYS, Problems, Scenario, Sensing
+from .scenario_keys import INITIAL_ESTIMATES, ROBOT_ROLES, key_variable, reserved_variables
+from .schema import GAIN_KEYS, Problems, Scenario
 
-__all__ = ["DEFAULT_RECORD", "OPTIONAL_RECORD", "Scenario", "check_reference_model",
-           "enumeration_items", "fmu_parameters", "recorded_variables", "scenario_parameters",
-           "scenario_record"]
+__all__ = ["DEFAULT_RECORD", "OPTIONAL_RECORD", "Scenario", "cable_count", "check_reference_model",
+           "enumeration_items", "fmu_parameters", "recorded_variables", "reserved",
+           "scenario_parameters", "scenario_record"]
 
 #: Variables always recorded: what the paper's figures need (all part of the role interfaces).
 DEFAULT_RECORD = tuple(
@@ -26,35 +27,23 @@ OPTIONAL_RECORD = tuple(
     + [("estimator", "m_hat"), ("estimator", "m_rsd")]
     + [("estimator", f"{n}[{i}]") for n in ("J_hat", "f_v_hat") for i in (1, 2, 3)]
 )
-#: The estimator's initial estimates, from the reference's model: (estimator, reference) names.
-INITIAL_ESTIMATES = tuple([("m_init", "m")] + [(f"{e}[{i}]", f"{r}[{i}]") for e, r in
-                          (("J_init", "J"), ("f_v_init", "f_v"), ("r", "r")) for i in (1, 2, 3)])
 #: The reference FMU's parameter that selects the reference model (an Enumeration).
-MODEL_VARIABLE = ("reference", "model")
-#: [controller] gain key -> the name of the PID's (and the reference's) gain variables, per winch.
-GAIN_VARIABLES = {"kp": "Kp", "ki": "Ki", "kd": "Kd"}
+_MODEL_KEY = key_variable("controller", "reference_model")
+MODEL_VARIABLE = (_MODEL_KEY.roles[0], _MODEL_KEY.variable)
 
 
-def _reserved() -> dict:
-    """(instance, variable) -> why a scenario's [parameters] may not set it."""
+def reserved(n_cables: int) -> dict:
+    """(instance, variable) -> why a scenario's [parameters] (or a study's [[vary]]) may not
+    set it, for FMUs of a robot of ``n_cables`` cables: the inputs the system sets, and the
+    variables of the scenario keys (:func:`.scenario_keys.reserved_variables`)."""
     out = {}
     for c in DEFAULT_INIT_COUPLINGS:
         out[(c.target, c.target_var)] = (f"is set at initialization from {c.source}."
                                          f"{c.source_var}, so that the run starts at rest")
     for c in DEFAULT_CONNECTIONS:
         out[(c.target, c.target_var)] = f"is a connected input, set from {c.source}.{c.source_var}"
-    for inst in ("pid", "reference"):
-        for name in (f"{g}[{i}]" for g in GAIN_VARIABLES.values() for i in (1, 2, 3)):
-            out[(inst, name)] = "is set by [controller] kp, ki, kd"
-    out[MODEL_VARIABLE] = "is set by [controller] reference_model"
-    out[("reference", "winch_feedforward")] = "is set by [controller] winch_feedforward"
-    out[("reference", "use_estimates")] = "is set by the presence of an [estimator] table"
-    for key, name in Sensing.PLANT_PARAMETERS.items():
-        out[("plant", name)] = f"is set by [sensing] {key}"
+    out.update(reserved_variables(n_cables))
     return out
-
-
-RESERVED = _reserved()
 
 
 def enumeration_items(var) -> dict[str, int]:
@@ -103,7 +92,8 @@ def _controller_values(scenario: Scenario, variables_of: dict, out: dict, proble
     if model is not None:
         out[MODEL_VARIABLE[0]][MODEL_VARIABLE[1]] = model
     if c.winch_feedforward:  # false is the FMU's default; a replacement need not have it then
-        out["reference"]["winch_feedforward"] = True
+        entry = key_variable("controller", "winch_feedforward")
+        out[entry.roles[0]][entry.variable] = True
     # The gains go to the PID and to the reference FMU's copy of it (its predictor). A
     # replacement FMU without gain parameters is fine unless the scenario set gains itself.
     n = cable_count(variables_of)
@@ -115,9 +105,9 @@ def _controller_values(scenario: Scenario, variables_of: dict, out: dict, proble
             problems.add(f"[controller] {key}", f"a list of {len(gains)} gains; the FMUs' robot "
                          f"has N = {n} cables: give {n} gains (one per winch) or one number")
             continue
-        for i, g in enumerate(gains, start=1):
-            name = f"{GAIN_VARIABLES[key]}[{i}]"
-            for inst in ("pid", "reference"):
+        entry = key_variable("controller", key)
+        for name, g in zip(entry.names(n), gains):
+            for inst in entry.roles:
                 if name in variables_of.get(inst, {}) or (inst == "pid" and c.gains_given):
                     out[inst][name] = g
 
@@ -134,14 +124,15 @@ def cable_count(variables_of: dict) -> int:
 
 
 def _robot_values(scenario: Scenario, variables_of: dict, out: dict, problems: Problems):
-    """[robot] goes to the reference and the plant, wherever the FMU has the parameter."""
+    """[robot] goes to the reference and the plant (:data:`.scenario_keys.ROBOT_ROLES`),
+    wherever the FMU has the parameter."""
     coupled = {(c.target, c.target_var) for c in DEFAULT_INIT_COUPLINGS}
     for name, value in scenario.robot.items():
-        hits = [inst for inst in ("reference", "plant")
+        hits = [inst for inst in ROBOT_ROLES
                 if name in variables_of.get(inst, {}) and (inst, name) not in coupled]
         for inst in hits:
             out[inst][name] = value
-        if not hits and {"reference", "plant"} <= set(variables_of):
+        if not hits and set(ROBOT_ROLES) <= set(variables_of):
             problems.add(f"[robot] {name}", "no FMU has a parameter of this name; the robot "
                          "table sets parameters of the reference and plant FMUs")
 
@@ -163,22 +154,26 @@ def _start(variables: dict, name: str):
 def _estimator_values(scenario: Scenario, variables_of: dict, out: dict):
     """[estimator] to the estimator, whose initial estimates are the reference's model, and
     use_estimates to the reference; [sensing] to the plant."""
-    out["plant"].update(scenario.sensing.plant_values())
+    for inst, values in scenario.sensing.fmu_values().items():
+        out[inst].update(values)
     if scenario.estimator is None:
         return
-    out["reference"]["use_estimates"] = True
-    for est_name, ref_name in INITIAL_ESTIMATES:
+    presence = key_variable("estimator", "")
+    out[presence.roles[0]][presence.variable] = True
+    pairs = [p for e in INITIAL_ESTIMATES for p in e.pairs(cable_count(variables_of))]
+    for est_name, ref_name in pairs:
         value = out["reference"].get(ref_name, _start(variables_of.get("reference", {}), ref_name))
         if value is not None and est_name in variables_of.get("estimator", {}):
             out["estimator"][est_name] = value
     out["estimator"].update(scenario.estimator.settings)
 
 
-def _parameter_values(scenario: Scenario, out: dict, problems: Problems):
+def _parameter_values(scenario: Scenario, variables_of: dict, out: dict, problems: Problems):
+    taken = reserved(cable_count(variables_of))
     for inst, table in scenario.parameters.items():
         for name in table:
-            if (inst, name) in RESERVED:
-                problems.add(f"[parameters.{inst}] {name}", RESERVED[(inst, name)])
+            if (inst, name) in taken:
+                problems.add(f"[parameters.{inst}] {name}", taken[(inst, name)])
         out[inst].update(table)
 
 
@@ -241,7 +236,7 @@ def scenario_parameters(scenario: Scenario, variables_of: dict, problems: Proble
     _robot_values(scenario, variables_of, out, problems)
     _model_values(scenario, out, problems)
     _estimator_values(scenario, variables_of, out)
-    _parameter_values(scenario, out, problems)
+    _parameter_values(scenario, variables_of, out, problems)
     for inst, table in out.items():
         for name, value in table.items():
             if inst not in variables_of:
@@ -258,7 +253,7 @@ def _parameter_key(scenario: Scenario, inst: str, name: str) -> str:
         return f"[parameters.{inst}] {name}"
     if inst == "estimator" and scenario.estimator is not None and name in scenario.estimator.settings:
         return f"[estimator] {name}"
-    if name in scenario.robot and inst in ("reference", "plant"):
+    if name in scenario.robot and inst in ROBOT_ROLES:
         return f"[robot] {name}"
     return f"parameter '{inst}.{name}'"
 

@@ -60,6 +60,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from components.physics.params import PAPER_GAINS
+from components.physics.reference import MODELS
 
 from ..core.algorithms import ALGORITHMS, Jacobi
 from ..core.errors import CosimError
@@ -69,14 +70,19 @@ from .file_checks import (BadValue, Problems, ScenarioError, Table, at_least, fl
                           in_unit_interval, number, one_of, positive, read_checked, scalar, text,
                           whole_at_least_zero)
 from .roles import DEFAULT_ORDER, PLANT_FMUS
+from .scenario_keys import key_variable, keys_of
 
 ROLE_NAMES = DEFAULT_ORDER
 #: The paper's gains (Kp, Ki, Kd) of each of its reference models, by the name the reference
-#: FMU's Enumeration gives the model (the open-loop reading uses the elasto-dynamic gains).
-MODEL_GAINS = {"rigid": PAPER_GAINS["rigid"], "elasto_static": PAPER_GAINS["elasto_static"],
-               "elasto_dynamic": PAPER_GAINS["elasto_dynamic"],
-               "elasto_dynamic_open_loop": PAPER_GAINS["elasto_dynamic"]}
+#: FMU's Enumeration gives the model: from the models' registry
+#: (:data:`components.physics.reference.MODELS`, each class's ``gains``).
+MODEL_GAINS = {name: tuple(cls.gains) for name, cls in MODELS.items()}
 GAIN_KEYS = ("kp", "ki", "kd")
+
+
+def _unit(table: str, key: str) -> str:
+    """The unit of ``[table] key``'s FMU variable (:mod:`.scenario_keys`)."""
+    return key_variable(table, key).unit
 
 
 def gain(value) -> tuple:
@@ -143,10 +149,11 @@ class Estimator:
     settings: dict = field(default_factory=dict)
 
     CHECKS: ClassVar[dict] = {
-        "forgetting": in_unit_interval, "filter_time": positive(number, "s"),
-        "update_period": positive(number, "s"), "mass_prior_rsd": positive(number),
-        "winch_prior_rsd": positive(number),
-        "torque_noise": positive(number, "N.m"), "rsd_max": positive(number),
+        "forgetting": in_unit_interval, "filter_time": positive(number, _unit("estimator", "filter_time")),
+        "update_period": positive(number, _unit("estimator", "update_period")),
+        "mass_prior_rsd": positive(number), "winch_prior_rsd": positive(number),
+        "torque_noise": positive(number, _unit("estimator", "torque_noise")),
+        "rsd_max": positive(number),
         "bound_low": in_unit_interval, "bound_high": at_least(1.0)}
 
     @classmethod
@@ -165,20 +172,23 @@ class Sensing:
     seed: int = 0
 
     CHECKS: ClassVar[dict] = {"encoder_counts": whole_at_least_zero,
-                              "q_noise": at_least(0.0, "rad"), "qd_noise": at_least(0.0, "rad/s"),
+                              "q_noise": at_least(0.0, _unit("sensing", "q_noise")),
+                              "qd_noise": at_least(0.0, _unit("sensing", "qd_noise")),
                               "seed": whole_at_least_zero}
-    #: Key -> the plant's parameter.
-    PLANT_PARAMETERS: ClassVar[dict] = {"encoder_counts": "encoder_counts", "q_noise": "q_noise",
-                                        "qd_noise": "qd_noise", "seed": "noise_seed"}
 
     @classmethod
     def from_table(cls, table: Table) -> "Sensing":
         return cls(**{k: table.read(k, check, getattr(cls, k)) for k, check in cls.CHECKS.items()})
 
-    def plant_values(self) -> dict:
-        """The plant's parameters that differ from the ideal sensors' defaults."""
-        return {self.PLANT_PARAMETERS[k]: getattr(self, k) for k in self.CHECKS
-                if getattr(self, k) != getattr(Sensing, k)}
+    def fmu_values(self) -> dict:
+        """{instance: {FMI name: value}} of the keys that differ from the ideal sensors'
+        defaults (the variables: :data:`.scenario_keys.SCENARIO_KEYS`)."""
+        out = {}
+        for key, entry in keys_of("sensing").items():
+            if getattr(self, key) != getattr(Sensing, key):
+                for inst in entry.roles:
+                    out.setdefault(inst, {})[entry.variable] = getattr(self, key)
+        return out
 
 
 def _record_entry(item) -> tuple[str, str]:

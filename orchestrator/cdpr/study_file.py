@@ -27,7 +27,8 @@ Study files (unknown tables and keys are errors, as in scenario files)::
     [[vary]]                              # one table per varied quantity
     parameter = "plant.m"                 # "instance.FMI name" (plant, reference, pid) or
                                           # "controller.kp" (kp, ki, kd; grids: any key);
-                                          # "[*]" stands for [1], [2], [3] (each drawn on its own)
+                                          # "[*]" stands for [1] .. [N], N the cables of the
+                                          # scenarios' FMUs (each element drawn on its own)
     draw = "uniform"                      # uniform | normal | grid
     relative = 0.10                       # uniform: nominal * (1 + U(-a, a)); normal: nominal * (1 + N(0, a))
     # absolute = 5e-3                     # uniform: nominal + U(-a, a); normal: nominal + N(0, a), SI units
@@ -66,22 +67,30 @@ RANDOM_CONTROLLER_KEYS = GAIN_KEYS
 CONTROLLER_KEYS = tuple(Controller.CHECKS)
 
 
-def expand_indices(name: str) -> list[str]:
-    """``J[*]`` -> J[1], J[2], J[3]; ``b[*,*]`` -> the nine b[i,j].
+def check_indices(name: str) -> str:
+    """``name`` if each of its '*' stands for an index (``J[*]``, ``b[*,*]``, ``b[*,3]``).
 
     Raises
     ------
     BadValue
         If a '*' stands for something else than an index.
     """
+    if "*" in name and not re.fullmatch(r"[^\[\]*]+\[(\*|\d+)(,(\*|\d+))*\]", name):
+        raise BadValue(f"'{name}': '*' may only stand for an index, as in \"J[*]\" or \"b[*,*]\"")
+    return name
+
+
+def expand_indices(name: str, variables) -> list[str]:
+    """The FMI names among ``variables`` that ``name`` stands for, in index order: for FMUs
+    of N cables, ``J[*]`` -> J[1] .. J[N], ``b[*,*]`` -> b[1,1], b[1,2] .. b[N,3]; ``[name]``
+    itself when it has no '*' or nothing matches (so that the problem names it). The
+    expansion needs the FMUs: it is made when the study is planned, not when it is read."""
     if "*" not in name:
         return [name]
-    if not re.fullmatch(r"[^\[\]*]+\[(\*|\d+)(,(\*|\d+))*\]", name):
-        raise BadValue(f"'{name}': '*' may only stand for an index, as in \"J[*]\" or \"b[*,*]\"")
-    out = [name]
-    while any("*" in n for n in out):
-        out = [n.replace("*", str(i), 1) for n in out for i in (1, 2, 3)]
-    return out
+    pattern = re.compile(re.escape(check_indices(name)).replace(r"\*", r"([1-9][0-9]*)"))
+    hits = sorted((tuple(int(i) for i in m.groups()), v) for v in variables
+                  if (m := pattern.fullmatch(v)))
+    return [v for _, v in hits] or [name]
 
 
 def _grid_value(value):
@@ -102,14 +111,15 @@ def _grid_values(value) -> tuple:
 
 @dataclass(frozen=True)
 class Vary:
-    """One varied quantity, after expanding ``[*]``.
+    """One varied quantity: as read, its name may have ``[*]``; the plan expands it
+    (:meth:`expanded`) with the FMUs' variables.
 
     Attributes
     ----------
     target : str
         ``instance`` (plant, reference, pid) or ``controller``.
     name : str
-        FMI variable name, or the [controller] key.
+        FMI variable name (as read, maybe with ``[*]``), or the [controller] key.
     draw : str
         ``uniform``, ``normal`` or ``grid``.
     relative : bool
@@ -142,9 +152,14 @@ class Vary:
     def random(self) -> bool:
         return self.draw != "grid"
 
+    def expanded(self, variables) -> tuple["Vary", ...]:
+        """One per element of the FMU variables ``variables`` (names) that ``[*]`` stands for
+        (:func:`expand_indices`)."""
+        return tuple(dataclasses.replace(self, name=n) for n in expand_indices(self.name, variables))
+
     @classmethod
     def from_table(cls, table: Table, entry: int) -> tuple["Vary", ...]:
-        """The quantities of one ``[[vary]]`` table: one per index when the name has ``[*]``."""
+        """The quantity of one ``[[vary]]`` table (its ``[*]`` not yet expanded)."""
         draw = table.read("draw", one_of(*DRAWS))
         if "draw" not in table:
             table.fail("draw", f"None is not allowed; allowed values: {', '.join(DRAWS)}")
@@ -153,11 +168,11 @@ class Vary:
         if draw is None or name is None or spec is None:
             return ()
         try:
-            names = expand_indices(name)
+            check_indices(name)
         except BadValue as exc:
             table.fail("parameter", str(exc))
             return ()
-        return tuple(cls(target=target, name=n, draw=draw, entry=entry, **spec) for n in names)
+        return (cls(target=target, name=name, draw=draw, entry=entry, **spec),)
 
     @staticmethod
     def _parameter(table: Table, draw: str | None) -> tuple:
@@ -275,7 +290,8 @@ class Study:
     plant, robot : dict
         Keys that override every scenario's [plant] and [robot] tables.
     vary : tuple of Vary
-        The varied quantities, ``[*]`` expanded.
+        The varied quantities: as read, ``[*]`` not expanded; the plan's study
+        (:attr:`.study.plan.Plan.study`) has them expanded for its FMUs.
     source : str
         File the study came from.
     """

@@ -472,6 +472,7 @@ def run_study(study: Study, out_dir, fmu_dir="fmus", scheduler: str | None = Non
     out_dir = Path(out_dir)
     ensure_fmus(fmu_dir)
     plan = plan_study(study, fmu_dir, results_dir=out_dir / "results" if keep_results else None)
+    study = plan.study  # its [*] expanded for the FMUs
     planned = time.perf_counter()
     csv_path = out_dir / "samples.csv"
     inputs = [study.source, *plan.scenarios.values(), *plan.files.values()]  # --overwrite keeps them

@@ -1,14 +1,17 @@
 """What a study will run: every sample of every scenario, drawn and checked against the FMUs."""
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..runner import file_digest, find_fmus, read_variables, system_problems
-from ..scenario import (GAIN_VARIABLES, RESERVED, check_reference_model, scenario_parameters,
+from ..scenario import (cable_count, check_reference_model, reserved, scenario_parameters,
                         scenario_record)
-from ..schema import Problems, Scenario, Study, StudyError, build_scenario, read_study, read_toml
+from ..scenario_keys import keys_of
+from ..schema import (GAIN_KEYS, Problems, Scenario, Study, StudyError, build_scenario,
+                      read_study, read_toml)
 from .rows import TAIL_COLUMNS
 from .samples import canonical_digest, sample_values
 
@@ -80,6 +83,9 @@ class Plan:
     units : dict
         Column of a varied parameter -> the unit its FMU declares for it ("" where it declares
         none), for the figures' axes.
+    study : Study or None
+        The study as planned: its ``[*]`` expanded to the elements of its FMUs' variables
+        (``J[1]`` .. ``J[N]``), what its samples, columns and report follow.
     """
 
     tasks: list
@@ -89,6 +95,7 @@ class Plan:
     files: dict
     scenarios: dict
     units: dict = field(default_factory=dict)
+    study: Study | None = None
 
 
 @dataclass(frozen=True)
@@ -145,7 +152,10 @@ def _nominal(v, base: _Base):
     """The value the random draws of ``v`` vary around (None: the FMU gives none)."""
     scenario, var = base.scenario, base.variables.get(v.target, {}).get(v.name)
     if v.target == "controller":
-        return getattr(scenario.controller, v.name)
+        value = getattr(scenario.controller, v.name)
+        if v.name in GAIN_KEYS and v.name not in scenario.controller.per_winch:
+            value = value[:1] * cable_count(base.variables)  # one number: each of the N winches
+        return value
     if v.name in scenario.parameters.get(v.target, {}):
         return float(scenario.parameters[v.target][v.name])
     if v.target in ("plant", "reference") and v.name in scenario.robot:
@@ -157,8 +167,9 @@ def _vary_problem(v, base: _Base) -> str | None:
     """Why the FMU cannot take the varied parameter ``v`` (or no scenario may set it), or None."""
     if v.target == "controller":
         return None
-    if (v.target, v.name) in RESERVED:
-        return f"'{v.column}' {RESERVED[(v.target, v.name)]}"
+    taken = reserved(cable_count(base.variables))
+    if (v.target, v.name) in taken:
+        return f"'{v.column}' {taken[(v.target, v.name)]}"
     if v.target not in base.scenario.roles:
         return (f"'{v.column}': scenario '{base.scenario.name}' has no {v.target} FMU "
                 "(the estimator runs only with an [estimator] table)")
@@ -205,12 +216,54 @@ def _unit(v, base: _Base) -> str:
     """The unit the FMU of ``base`` declares for the varied parameter ``v`` (for a
     [controller] gain, the PID's first gain of that name); "" where it declares none (the plan
     takes the first scenario's FMU that declares one)."""
-    inst, name = (("pid", f"{GAIN_VARIABLES[v.name]}[1]") if v.target == "controller"
-                  and v.name in GAIN_VARIABLES else (v.target, v.name))
+    entry = keys_of("controller").get(v.name) if v.target == "controller" else None
+    inst, name = (entry.roles[0], entry.names(1)[0]) if entry is not None else (v.target, v.name)
     var = base.variables.get(inst, {}).get(name)
     if var is None:
-        return ""
+        return entry.unit if entry is not None else ""
     return var.unit or getattr(var.declaredType, "unit", None) or ""
+
+
+def _expansion(v, base: _Base):
+    """The varied quantities ``v`` stands for with the FMUs of ``base`` (None: its FMU was not
+    read, so they are not known)."""
+    variables = base.variables.get(v.target)
+    if v.target == "controller" or "*" not in v.name or variables is None:
+        return None
+    return v.expanded(variables)
+
+
+def _expanded(study: Study, bases: list, problems: Problems) -> Study:
+    """The study with each ``[*]`` expanded to the elements of its scenarios' FMU variables
+    (``J[*]`` -> J[1] .. J[N]); noted in ``problems``: scenarios whose FMUs make it stand
+    for different elements (robots of other N), an element varied twice."""
+    out, origin = [], {}
+    for v in study.vary:
+        known = [(b, e) for b in bases if (e := _expansion(v, b)) is not None]
+        expanded = known[0][1] if known else (v,)
+        for b, e in known[1:]:
+            if e != expanded:
+                first = known[0][0]
+                problems.add(f"[[vary]] {v.entry} parameter", f"'{v.column}' stands for "
+                             f"{_names(expanded)} with the FMUs of scenario '{first.scenario.name}' "
+                             f"(N = {cable_count(first.variables)} cables) but {_names(e)} with "
+                             f"those of '{b.scenario.name}' (N = {cable_count(b.variables)}): "
+                             "the scenarios of a study must agree on it; vary each element "
+                             "by name")
+                break
+        for x in expanded:
+            key = (x.target, x.name)
+            if key in origin and origin[key] != v.name:  # the same name twice: noted as read
+                problems.add(f"[[vary]] {v.entry} parameter", f"'{x.column}' is varied twice")
+            if key not in origin:
+                origin[key] = v.name
+                out.append(x)
+    return dataclasses.replace(study, vary=tuple(out))
+
+
+def _names(vary: tuple) -> str:
+    names = [v.name for v in vary]
+    return ", ".join(names) if len(names) <= 4 else f"{names[0]} .. {names[-1]} ({len(names)})"
 
 
 def _with_values(data: dict, values: dict) -> dict:
@@ -301,11 +354,12 @@ def plan_problems(study: Study, fmu_dir, problems: Problems, measures=(),
     does not have or cannot take, naming the study file and the ``[[vary]]`` entry; a
     scenario that does not load or whose FMUs miss their roles, naming both files); what has
     a problem is left out of the plan."""
+    read = [b for b in (_base(study, path, fmu_dir, problems) for path in study.scenarios)
+            if b is not None]
+    study = _expanded(study, read, problems)
     bases = {}
-    for path in study.scenarios:
-        base = _base(study, path, fmu_dir, problems)
-        if base is None:
-            continue
+    for base in read:
+        path = base.path
         if not base.usable:  # not run; its [[vary]] entries are checked all the same
             _nominals(study, base, problems)
             continue
@@ -326,5 +380,5 @@ def plan_problems(study: Study, fmu_dir, problems: Problems, measures=(),
                 fingerprint=canonical_digest(parts), parts=parts, files=files,
                 scenarios={name: b.path for name, b in bases.items()},
                 units={v.column: next((u for b in bases.values() if (u := _unit(v, b))), "")
-                       for v in study.vary})
+                       for v in study.vary}, study=study)
 
