@@ -461,3 +461,18 @@ def test_study_and_tune_commands_have_help():
         proc = subprocess.run(CLI + [command, "--help"], capture_output=True,
                               text=True)
         assert proc.returncode == 0 and "--scheduler" in proc.stdout and "--workers" in proc.stdout
+
+
+def test_paper_robot_studies_unchanged(fmu_dir):
+    """The shipped robustness study on the paper robot plans as before the expansion of
+    ``[*]`` moved to the plan (digests from the code of commit febb6a1): its definition, its
+    columns (J[1] .. J[3], b[1,1] .. b[3,3]) and its drawn values."""
+    from orchestrator.cdpr.study.samples import canonical_digest
+    plan = plan_study(load_study(REPO / "scenarios" / "studies" / "robustness.toml")
+                      .with_samples(3), fmu_dir)
+    names = ["m", "E"] + [f"{p}[{i}]" for p in ("J", "f_v", "r") for i in (1, 2, 3)] \
+        + [f"b[{i},{j}]" for i in (1, 2, 3) for j in (1, 2, 3)]
+    assert plan.columns[2:2 + len(names)] == [f"plant.{n}" for n in names]
+    assert plan.parts["study"] == "0b9fbefdad07d4ed1399515c4683de8c14e20a65bb91930e6391d0885a998c93"
+    assert canonical_digest([t.values for t in plan.tasks]) \
+        == "f968f42b3057792c190e8971e2aa6273233f3dba9f58328389d958018897047c"

@@ -16,7 +16,7 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     [controller]
     reference_model = "rigid"           # a name of the reference FMU's Enumeration: rigid |
                                         # elasto_static | elasto_dynamic | elasto_dynamic_open_loop
-    kp = 3.0                            # N.m/rad, scalar or [k1, k2, k3]; also sets the
+    kp = 3.0                            # N.m/rad, scalar or [k1, ..., kN]; also sets the
     ki = 1.5                            # predictor's copy of the PID in the reference FMU;
     kd = 1.5                            # default: the paper's gains of the reference model
     winch_feedforward = false           # beyond the paper: add J qdd_ref + f_v qd_ref to zeta_rg
@@ -149,7 +149,8 @@ class Estimator:
     settings: dict = field(default_factory=dict)
 
     CHECKS: ClassVar[dict] = {
-        "forgetting": in_unit_interval, "filter_time": positive(number, _unit("estimator", "filter_time")),
+        "forgetting": in_unit_interval,
+        "filter_time": positive(number, _unit("estimator", "filter_time")),
         "update_period": positive(number, _unit("estimator", "update_period")),
         "mass_prior_rsd": positive(number), "winch_prior_rsd": positive(number),
         "torque_noise": positive(number, _unit("estimator", "torque_noise")),

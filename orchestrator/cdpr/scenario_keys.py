@@ -48,7 +48,9 @@ class KeyVariable(NamedTuple):
     @property
     def where(self) -> str:
         """The key as the problem messages name it: ``[controller] kp``."""
-        return f"[{self.table}] {self.key}" if self.key else f"the presence of an [{self.table}] table"
+        if not self.key:
+            return f"the presence of an [{self.table}] table"
+        return f"[{self.table}] {self.key}"
 
     def names(self, n_cables: int) -> list[str]:
         """The FMI names it sets for a robot of ``n_cables`` cables."""

@@ -22,16 +22,16 @@ from .scenario_file import (GAIN_KEYS, MODEL_GAINS, PLANT_CHECKS, ROLE_NAMES, SC
                             Controller, Estimator, Scenario, ScenarioSection, Sensing, Simulation,
                             build_scenario, gain, load_scenario, parse_scenario, read_scenario)
 from .study_file import (CONTROLLER_KEYS, DRAWS, RANDOM_CONTROLLER_KEYS, STUDY_TABLES, Study,
-                         StudyError, StudySection, Vary, build_study, check_indices, expand_indices,
-                         load_study,
-                         parse_study, read_study)
+                         StudyError, StudySection, Vary, build_study, check_indices,
+                         expand_indices, load_study, parse_study, read_study)
 
 __all__ = ["BadValue", "CONTROLLER_KEYS", "CalibrationSettings", "Controller", "DRAWS",
            "Estimator", "GAIN_KEYS", "MODEL_GAINS", "PLANT_CHECKS", "Problems",
            "RANDOM_CONTROLLER_KEYS", "ROLE_NAMES", "SCENARIO_TABLES", "STUDY_TABLES", "Scenario",
            "ScenarioError", "ScenarioSection", "Sensing", "Simulation", "Study", "StudyError",
            "StudySection", "Table", "Vary", "at_least", "build_scenario", "build_study",
-           "check_indices", "expand_indices", "flag", "gain", "in_unit_interval", "load_model_parameters",
+           "check_indices", "expand_indices", "flag", "gain", "in_unit_interval",
+           "load_model_parameters",
            "load_poses", "load_scenario", "load_study", "number", "one_of", "parse_scenario",
            "parse_study", "poses_value", "positive", "read_scenario", "read_study", "read_toml",
            "scalar", "text", "whole"]

@@ -155,7 +155,8 @@ class Vary:
     def expanded(self, variables) -> tuple["Vary", ...]:
         """One per element of the FMU variables ``variables`` (names) that ``[*]`` stands for
         (:func:`expand_indices`)."""
-        return tuple(dataclasses.replace(self, name=n) for n in expand_indices(self.name, variables))
+        names = expand_indices(self.name, variables)
+        return tuple(dataclasses.replace(self, name=n) for n in names)
 
     @classmethod
     def from_table(cls, table: Table, entry: int) -> tuple["Vary", ...]:

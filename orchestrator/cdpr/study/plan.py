@@ -245,8 +245,9 @@ def _expanded(study: Study, bases: list, problems: Problems) -> Study:
             if e != expanded:
                 first = known[0][0]
                 problems.add(f"[[vary]] {v.entry} parameter", f"'{v.column}' stands for "
-                             f"{_names(expanded)} with the FMUs of scenario '{first.scenario.name}' "
-                             f"(N = {cable_count(first.variables)} cables) but {_names(e)} with "
+                             f"{_names(expanded)} with the FMUs of scenario "
+                             f"'{first.scenario.name}' (N = {cable_count(first.variables)} "
+                             f"cables) but {_names(e)} with "
                              f"those of '{b.scenario.name}' (N = {cable_count(b.variables)}): "
                              "the scenarios of a study must agree on it; vary each element "
                              "by name")

@@ -34,7 +34,8 @@ def draw(study: Study, d: int) -> list[float]:
 def apply(v: Vary, nominal, number: float):
     """The value of ``v`` for the random ``number`` (a draw) around ``nominal``.
 
-    ``nominal`` is a float, or a tuple of three for the controller gains (kept per winch).
+    ``nominal`` is a float, or a tuple of N (one per winch of the FMUs' robot) for the
+    controller gains.
     """
     if isinstance(nominal, tuple):
         return tuple(apply(v, n, number) for n in nominal)
