@@ -109,6 +109,10 @@ class CdprEstimator(CdprSlave):
         self.bound_high = t.real("bound_high", (), "parameter", "1", "largest estimate, a "
                                  "multiple of the initial one", start=_SETTINGS.bound_high,
                                  low=1.0)
+        self.weigh = t.boolean("weigh", "weigh the payload from the first step's torque balance "
+                               "at rest, publish it at the second communication point and "
+                               "start the regression's mass from it",
+                               start=_SETTINGS.weigh)
 
     def _model_parameters(self) -> estimator.EstimatorParams:
         return estimator.EstimatorParams(
@@ -117,7 +121,8 @@ class CdprEstimator(CdprSlave):
             update_period=self.update_period[0], mass_prior_rsd=self.mass_prior_rsd[0],
             winch_prior_rsd=self.winch_prior_rsd[0],
             torque_noise=self.torque_noise[0], rsd_max=self.rsd_max[0],
-            bound_low=self.bound_low[0], bound_high=self.bound_high[0])
+            bound_low=self.bound_low[0], bound_high=self.bound_high[0],
+            weigh=bool(self.weigh[0]))
 
     def _estimator(self) -> estimator.EstimatorModel:
         """The model of the current parameters (made again when they are checked anew)."""

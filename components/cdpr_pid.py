@@ -2,7 +2,10 @@
 
 Thin glue over :mod:`.physics.pid`. The output zeta_m depends directly on the inputs set at
 the current communication point (direct feedthrough, declared in ModelStructure); the
-integral advances over each step with the error held.
+integral advances over each step with the error held. The input ``d_zeta_ff[i]`` (0 unless
+the reference's estimates changed at this communication point) is the change of the feed-forward
+zeta_ff that the new estimates made: the integral
+hands it over (limited bumpless transfer, :func:`.physics.pid.transferred_integral`).
 """
 from __future__ import annotations
 
@@ -32,6 +35,9 @@ class CdprPid(CdprSlave):
         self.q_m = t.real("q_m", n, "input", "rad", "measured angle q_m of winch {i}")
         self.qd_m = t.real("qd_m", n, "input", "rad/s", "measured speed of winch {i}")
         self.zeta_ff = t.real("zeta_ff", n, "input", "N.m", "feed-forward torque zeta_rg of winch {i}")
+        self.d_zeta_ff = t.real("d_zeta_ff", n, "input", "N.m", "change of zeta_ff of winch {i} "
+                                "made by new estimates at this "
+                                "communication point (bumpless transfer; 0: none)", start=0.0)
         self.zeta_m = t.real("zeta_m", n, "output", "N.m", "motor torque zeta_m of winch {i} (eq. 3)")
         self.kp, self.ki, self.kd = declare_gains(t, "")
         # The robot file's torque limits: on where it gives one (finite) for some winch.
@@ -42,7 +48,8 @@ class CdprPid(CdprSlave):
                                "torque limit of winch {i}, used when limit_torque is true",
                                start=[z if math.isfinite(z) else DEFAULT_TORQUE_LIMIT for z in limits],
                                low=1e-12)
-        t.feedthrough = {f"zeta_m[{i}]": [f"{g}[{i}]" for g in ("q_ref", "qd_ref", "q_m", "qd_m", "zeta_ff")]
+        t.feedthrough = {f"zeta_m[{i}]": [f"{g}[{i}]" for g in ("q_ref", "qd_ref", "q_m", "qd_m", "zeta_ff",
+                                                         "d_zeta_ff")]
                          for i in range(1, n + 1)}
         # At initialization the integral is 0: Ki does not enter zeta_m yet.
         t.depends_initially(["zeta_m"], ["Kp", "Kd", "limit_torque", "zeta_max"], per_element=True)
@@ -59,9 +66,13 @@ class CdprPid(CdprSlave):
         q_ref, q_m, qd_ref, qd_m = self.q_ref, self.q_m, self.qd_ref, self.qd_m
         return ([a - b for a, b in zip(q_ref, q_m)], [a - b for a, b in zip(qd_ref, qd_m)])
 
+    def _transferred(self):
+        """The integral with the bumpless transfer of the inputs' d_zeta_ff."""
+        return pid.transferred_integral(self._integral, self.d_zeta_ff, self._params)
+
     def _step(self, current_time, step_size):
         e, e_rate = self._errors()
-        self._integral = pid.pid_integrate(e, e_rate, self._integral, self.zeta_ff,
+        self._integral = pid.pid_integrate(e, e_rate, self._transferred(), self.zeta_ff,
                                            self._params, step_size)
         self._publish()
 
@@ -76,4 +87,5 @@ class CdprPid(CdprSlave):
 
     def _publish(self):
         e, e_rate = self._errors()
-        self.zeta_m[:] = pid.pid_output(e, e_rate, self._integral, self.zeta_ff, self._params)
+        self.zeta_m[:] = pid.pid_output(e, e_rate, self._transferred(), self.zeta_ff,
+                                        self._params)

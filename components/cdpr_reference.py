@@ -22,6 +22,9 @@ in the predictors. An input set at a communication point enters the step that fo
 outputs never depend on these inputs directly (no algebraic loop through the estimator). At
 initialization the parameters hold. The outputs ``tau_per_kg`` and ``tau_wrench`` are the parts
 of the rigid-model tension, tau_rg = m tau_per_kg + tau_wrench, the estimator regresses on.
+The output ``d_zeta_ff[i]`` is what the step's new estimates changed of zeta_rg (at the new
+state, with the new estimates minus with the old ones), for the PID's bumpless transfer; 0 at
+a step without a change. A change of q_ref is left to the PID: it is a new target.
 """
 from __future__ import annotations
 
@@ -131,6 +134,10 @@ class CdprReference(CdprSlave):
                               "smallest accepted rigid-model cable tension", start=0.0, low=0.0)
         self.l0 = t.real("l0", n, "calculatedParameter", "m",
                          "cable length l0 of cable {i} at the trajectory start, where q = 0 (homing)")
+        self.d_zeta_ff = t.real("d_zeta_ff", n, "output", "N.m", "change of zeta_rg of winch {i} "
+                                "that new estimates made at this "
+                                "communication point (0 without use_estimates, or when they "
+                                "did not change): the PID's bumpless transfer")
         self._declare_initial_dependencies()
         self._state: reference.ReferenceState | None = None
         self._ff: reference.FeedForward | None = None  # feed-forward at self._time (derived)
@@ -177,6 +184,7 @@ class CdprReference(CdprSlave):
         elastic = [*loads, "r", "E", "d_cable", "model"]
         t = self.table
         t.depends_initially(["x_rg", "v_rg"], helix)
+        t.depends_initially(["d_zeta_ff"], [])  # 0 at t0: no estimate has changed yet
         t.depends_initially(["l0"], [*helix, "b"])
         t.depends_initially(["tau_rg"], [*helix, *loads])
         t.depends_initially(["tau_per_kg"], [*helix, "b", "g"])
@@ -231,12 +239,14 @@ class CdprReference(CdprSlave):
         return reference.model_class(self.model[0])(self._params)
 
     def _start(self):
+        self.d_zeta_ff[:] = (0.0,) * self.n_cables
         self._estimates = None
         self._was_feasible = True
         self._state = self._model().initial_state(t0=self._time)
         self._ff = None
 
     def _step(self, current_time, step_size):
+        before = self._params
         if self.use_estimates[0]:
             self._params = self._with_estimates()
         model = self._model()
@@ -244,10 +254,19 @@ class CdprReference(CdprSlave):
             state = model.advance(self._state, current_time, step_size, ff=self._ff)
             state = state._replace(time=current_time + step_size)
             outputs = self._outputs(model, state)
+            change = (self._share_change(before, state, outputs)
+                      if self._params is not before else (0.0,) * self.n_cables)
         except (reference.ReferenceModelError, GeometryError, ValueError) as exc:
             raise StepRefused(str(exc)) from None
         self._state = state
         self._write(outputs)
+        self.d_zeta_ff[:] = change
+
+    def _share_change(self, before, state, outputs) -> tuple:
+        """zeta_rg at ``state`` with the new estimates (``outputs``) minus with the parameters
+        ``before`` them."""
+        old = reference.model_class(self.model[0])(before).outputs(state)
+        return tuple(a - b for a, b in zip(outputs["zeta_rg"], old["zeta_rg"]))
 
     def _save(self):
         return {"z": list(self._state.internal), "model_time": self._state.time}

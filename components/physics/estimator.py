@@ -50,6 +50,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from .load_observer import ObserverParams, ObserverState, observer_step, weigh
 from .model import Model
 from .params import vector
 
@@ -124,6 +125,9 @@ class EstimatorParams:
         An estimate is published once its relative standard deviation is below this.
     bound_low, bound_high : float
         Published estimates stay within [bound_low, bound_high] times their initial value.
+    weigh : bool
+        Weigh the payload from the first step's torque balance at rest (:func:`weighed_start`)
+        and start the regression's mass from it.
     """
 
     m_init: float = 20.0
@@ -139,6 +143,7 @@ class EstimatorParams:
     rsd_max: float = 0.05
     bound_low: float = 0.5
     bound_high: float = 2.0
+    weigh: bool = False
 
     def __post_init__(self):
         names = ("J_init", "f_v_init", "r")
@@ -204,7 +209,11 @@ class EstimatorState(NamedTuple):
     ``residual_var`` s^2 and ``residual_weight`` the weight of the innovations it averages
     (the initial s^2 = 1 counts as one), ``since_update`` the time since the last update and
     ``elapsed`` since the first step [s], and
-    ``published`` the estimates last published (absolute, SI).
+    ``published`` the estimates last published (absolute, SI). With ``weigh``, ``weighing``
+    holds, until the weighing, the torque zeta_m, speed qd_m, phi and psi of the first
+    communication point (4 N floats; empty after it, and without ``weigh``), and
+    ``prior_mass`` the mass's prior (relative mean, relative standard deviation; None: the
+    parameters' mass_prior_rsd).
     """
 
     filters: tuple
@@ -217,6 +226,15 @@ class EstimatorState(NamedTuple):
     since_update: float
     elapsed: float
     published: tuple
+    weighing: tuple = ()
+    prior_mass: tuple = (1.0, None)
+
+
+#: The smallest relative standard deviation of a weighed mass: the encoders' speed noise enters
+#: the one-step torque balance as J sigma / h (about 0.05 % of the paper's payload with the
+#: shipped encoders), the winch-cable mode's share of the first step as about 1 % of the
+#: deficit, which the residual over the winches does not see when they share it alike.
+WEIGH_RSD_MIN = 2e-3
 
 
 def _channel_values(inputs: EstimatorInputs) -> list:
@@ -241,8 +259,62 @@ def initial_state(inputs: EstimatorInputs, p: EstimatorParams) -> EstimatorState
         filters += [start, start]
     prior = [1.0 / v ** 2 for v in p.prior_rsd]
     info = tuple(prior[j] if j == k else 0.0 for j in range(count) for k in range(count))
+    weighing = (*inputs.zeta, *inputs.qd, *inputs.phi, *inputs.psi) if p.weigh else ()
     return EstimatorState(tuple(filters), info, tuple(prior), (1.0,) * count,
-                          tuple(v ** 2 for v in p.prior_rsd), 1.0, 1.0, 0.0, 0.0, p.initial)
+                          tuple(v ** 2 for v in p.prior_rsd), 1.0, 1.0, 0.0, 0.0, p.initial,
+                          weighing)
+
+
+def _prior_info(state: EstimatorState, p: EstimatorParams) -> tuple[list, list]:
+    """R_0's diagonal and the prior mean (relative), with the weighed mass's prior if any."""
+    info = [1.0 / v ** 2 for v in p.prior_rsd]
+    mean = [1.0] * p.unknowns.count
+    theta_m, rsd_m = state.prior_mass
+    if rsd_m is not None:
+        info[p.unknowns.mass], mean[p.unknowns.mass] = 1.0 / rsd_m ** 2, theta_m
+    return info, mean
+
+
+def weighed_start(state: EstimatorState, inputs: EstimatorInputs, h: float,
+                  p: EstimatorParams) -> EstimatorState:
+    """The state once the payload is weighed, at the second communication point.
+
+    The robot starts at rest in the static equilibrium of its true payload, so over the first
+    step the load torque of winch i is r_i tau_i = r_i (m phi_i + psi_i) exactly: the deadbeat
+    load observer of :mod:`.load_observer` (time constant h) gives it from the torque held over
+    the step and the speeds at both ends, and :func:`~.load_observer.weigh` solves it for m by
+    least squares. The weighed mass is published at once and becomes the regression's prior
+    for m (mean m_w, relative standard deviation from the misfit over the winches, at least
+    :data:`WEIGH_RSD_MIN`); the mass's row and column of R are the prior's again (nothing the
+    regression may have learnt of m in the first step is kept), b's mass element R_0 m_w.
+    J and f_v are left to the regression.
+    """
+    n, layout = p.n, p.unknowns
+    zeta0, qd0 = state.weighing[:n], state.weighing[n:2 * n]
+    phi0, psi0 = state.weighing[2 * n:3 * n], state.weighing[3 * n:]
+    observer = ObserverParams(p.J_init, p.f_v_init, p.r, h)
+    load = observer_step(ObserverState(zeta0, qd0), zeta0, inputs.qd, h, observer).load
+    try:
+        result = weigh(load, phi0, psi0, p.r)
+    except ValueError:  # the payload loads no cable: nothing to weigh
+        return state._replace(weighing=())
+    g2 = sum((ri * phi) ** 2 for ri, phi in zip(p.r, phi0))
+    sigma = math.sqrt(result.residual ** 2 * n / max(n - 1, 1) / g2)
+    theta_m = min(max(result.mass / p.m_init, p.bound_low), p.bound_high)
+    rsd_m = max(sigma / p.m_init, WEIGH_RSD_MIN * theta_m)
+    count, k = layout.count, layout.mass
+    info = list(state.info)
+    for j in range(count):
+        info[k * count + j] = info[j * count + k] = 0.0
+    info[k * count + k] = 1.0 / rsd_m ** 2
+    vector = list(state.vector)
+    vector[k] = theta_m / rsd_m ** 2
+    theta, variance = solve_estimates(_matrix(info), vector)
+    published = list(state.published)
+    published[k] = p.m_init * theta_m
+    return state._replace(info=tuple(info), vector=tuple(vector), theta=theta,
+                          variance=variance, published=tuple(published), weighing=(),
+                          prior_mass=(theta_m, rsd_m))
 
 
 def filter_step(filters, inputs: EstimatorInputs, h: float, time_constant: float) -> tuple:
@@ -339,18 +411,24 @@ def _normalized_innovation(info, theta, y, rows) -> float:
     return sum(v * v for v in z) / float(n)
 
 
-def information_update(info, vector, y, rows, forgetting: float, prior_info) -> tuple:
+def information_update(info, vector, y, rows, forgetting: float, prior_info,
+                       prior_mean=None) -> tuple:
     """One update of the information matrix R = P^-1 and vector b = R theta.
 
     R <- lambda R + (1 - lambda) R_0 + Phi^T Phi and b <- lambda b + (1 - lambda) R_0 theta_0
-    + Phi^T y, with theta_0 = 1 (the initial estimates): exponential forgetting that forgets
+    + Phi^T y, with theta_0 = ``prior_mean`` (1, the initial estimates, when None; the weighed
+    mass with ``weigh``): exponential forgetting that forgets
     towards the prior, so that R never becomes singular in a direction the data do not
     excite (no wind-up). Returns (R, b) as lists.
     """
     n, lam = len(vector), forgetting
     info = [[lam * info[i][j] + ((1.0 - lam) * prior_info[i] if i == j else 0.0)
              for j in range(n)] for i in range(n)]
-    vector = [lam * vector[i] + (1.0 - lam) * prior_info[i] for i in range(n)]
+    if prior_mean is None:
+        vector = [lam * vector[i] + (1.0 - lam) * prior_info[i] for i in range(n)]
+    else:
+        vector = [lam * vector[i] + (1.0 - lam) * prior_info[i] * prior_mean[i]
+                  for i in range(n)]
     for row, value in zip(rows, y):
         for i, vi in row.items():
             vector[i] += vi * value
@@ -389,7 +467,12 @@ def _published(theta, rsd, previous, p: EstimatorParams) -> tuple:
 
 def estimator_step(state: EstimatorState, inputs: EstimatorInputs, h: float,
                    p: EstimatorParams) -> EstimatorState:
-    """Advance the estimator over a communication step h [s], the inputs held over it."""
+    """Advance the estimator over a communication step h [s], the inputs held over it.
+
+    With ``weigh``, the step from the second communication point first weighs the payload
+    (:func:`weighed_start`; ``inputs`` are then the second point's)."""
+    if state.weighing and state.elapsed > 0.0:
+        state = weighed_start(state, inputs, h, p)
     filters = filter_step(state.filters, inputs, h, p.filter_time)
     since, elapsed = state.since_update + h, state.elapsed + h
     warming_up = elapsed < WARM_UP * p.filter_time * (1.0 - 1e-9)
@@ -398,13 +481,18 @@ def estimator_step(state: EstimatorState, inputs: EstimatorInputs, h: float,
     y, rows = regression(filters, inputs.accel_gain, p)
     info = _matrix(state.info)
     innovation = _normalized_innovation(info, state.theta, y, rows)
-    info, vector = information_update(info, state.vector, y, rows, p.forgetting,
-                                      [1.0 / v ** 2 for v in p.prior_rsd])
+    if state.prior_mass[1] is None:
+        info, vector = information_update(info, state.vector, y, rows, p.forgetting,
+                                          [1.0 / v ** 2 for v in p.prior_rsd])
+    else:
+        info, vector = information_update(info, state.vector, y, rows, p.forgetting,
+                                          *_prior_info(state, p))
     theta, variance = solve_estimates(info, vector)
     weight = p.forgetting * state.residual_weight + 1.0
     s2 = state.residual_var + (innovation - state.residual_var) / weight
     new = EstimatorState(filters, tuple(v for r in info for v in r), tuple(vector), theta,
-                         variance, s2, weight, 0.0, elapsed, state.published)
+                         variance, s2, weight, 0.0, elapsed, state.published, state.weighing,
+                         state.prior_mass)
     return new._replace(published=_published(theta, relative_std(new), state.published, p))
 
 

@@ -227,7 +227,7 @@ def bumpless_integral(integral, d_zeta_ff, ki, limited: bool = True) -> tuple:
     out = []
     for i, value in enumerate(integral):
         k = ki[i]
-        if k == 0.0:
+        if k == 0.0 or d_zeta_ff[i] == 0.0:  # nothing to hand over: the integral as it is
             out.append(value)
             continue
         held, change = k * value, -d_zeta_ff[i]

@@ -59,12 +59,19 @@ def roles(n: int = 3) -> dict:
 
 def estimates_ports(n: int = 3) -> list:
     """What the reference of ``n`` cables must provide besides its role when an estimator is
-    connected."""
+    connected (with the change of its torque share the PID's bumpless transfer takes)."""
     return ([Port("m_hat", ("input",), "kg")] + _ports(["J_hat"], ("input",), "kg.m2", n)
             + _ports(["f_v_hat"], ("input",), "N.m.s/rad", n)
             + _ports(["tau_per_kg"], ("output",), "N/kg", n)
             + _ports(["tau_wrench"], ("output",), "N", n)
-            + _square("tau_accel_gain", ("output",), "1", n))
+            + _square("tau_accel_gain", ("output",), "1", n)
+            + _ports(["d_zeta_ff"], ("output",), "N.m", n))
+
+
+def transfer_ports(n: int = 3) -> list:
+    """What the PID of ``n`` cables must provide besides its role when an estimator is
+    connected: the input of the bumpless transfer (docs/estimator.md)."""
+    return _ports(["d_zeta_ff"], ("input",), "N.m", n)
 
 
 #: The roles of the paper robot (3 cables).
@@ -99,7 +106,12 @@ def connections(n: int = 3) -> tuple:
            for i in range(1, n + 1) for j in range(1, n + 1)]
         + [Connection("estimator", "m_hat", "reference", "m_hat")]
         + _wire("estimator", ["J_hat", "f_v_hat"], "reference", ["J_hat", "f_v_hat"], n)
+        + _wire("reference", ["d_zeta_ff"], "pid", ["d_zeta_ff"], n)
     )
+
+#: The connections that only exist with an estimator (the estimates' bumpless transfer),
+#: though their source and target are not the estimator.
+_WITH_ESTIMATOR = ("d_zeta_ff",)
 
 
 def init_couplings(n: int = 3) -> tuple:
@@ -116,7 +128,8 @@ DEFAULT_INIT_COUPLINGS = init_couplings(3)
 def connections_among(roles, n: int = 3) -> tuple:
     """The default connections (of ``n`` cables) whose source and target are both among
     ``roles``."""
-    return tuple(c for c in connections(n) if {c.source, c.target} <= set(roles))
+    return tuple(c for c in connections(n) if {c.source, c.target} <= set(roles)
+                 and ("estimator" in roles or c.source_var.split("[")[0] not in _WITH_ESTIMATOR))
 
 
 def cable_count(variables: dict) -> int:
@@ -143,5 +156,6 @@ def cdpr_system(fmus: dict, n: int = 3) -> System:
     if "estimator" in fmus:
         interfaces["reference"] = ("role 'reference' with an estimator",
                                    needs["reference"] + estimates_ports(n))
+        interfaces["pid"] = ("role 'pid' with an estimator", needs["pid"] + transfer_ports(n))
     return System(fmus=dict(fmus), order=present, interfaces=interfaces,
                   connections=connections_among(present, n), init_couplings=init_couplings(n))
