@@ -4,8 +4,8 @@ Thin glue over :mod:`.physics.pid`. The output zeta_m depends directly on the in
 the current communication point (direct feedthrough, declared in ModelStructure); the
 integral advances over each step with the error held. The input ``d_zeta_ff[i]`` (0 unless
 the reference's estimates changed at this communication point) is the change of the feed-forward
-zeta_ff that the new estimates made: the integral
-hands it over (limited bumpless transfer, :func:`.physics.pid.transferred_integral`).
+zeta_ff that the new estimates made: with the Boolean parameter ``bumpless_transfer`` the
+integral hands it over (limited bumpless transfer, :func:`.physics.pid.transferred_integral`).
 """
 from __future__ import annotations
 
@@ -40,6 +40,9 @@ class CdprPid(CdprSlave):
                                 "communication point (bumpless transfer; 0: none)", start=0.0)
         self.zeta_m = t.real("zeta_m", n, "output", "N.m", "motor torque zeta_m of winch {i} (eq. 3)")
         self.kp, self.ki, self.kd = declare_gains(t, "")
+        self.transfer_on = t.boolean("bumpless_transfer", "hand d_zeta_ff over from the integral "
+                                     "(limited bumpless transfer of new estimates; default "
+                                     "false: d_zeta_ff is ignored)", start=False)
         # The robot file's torque limits: on where it gives one (finite) for some winch.
         limits = ROBOT["torque_limit"]
         self.limit_on = t.boolean("limit_torque", "clip zeta_m to [-zeta_max, zeta_max] "
@@ -67,7 +70,9 @@ class CdprPid(CdprSlave):
         return ([a - b for a, b in zip(q_ref, q_m)], [a - b for a, b in zip(qd_ref, qd_m)])
 
     def _transferred(self):
-        """The integral with the bumpless transfer of the inputs' d_zeta_ff."""
+        """The integral with the bumpless transfer of the inputs' d_zeta_ff (when it is on)."""
+        if not self.transfer_on[0]:
+            return self._integral
         return pid.transferred_integral(self._integral, self.d_zeta_ff, self._params)
 
     def _step(self, current_time, step_size):

@@ -102,8 +102,9 @@ def _settled_pid(gains: PidGains):
     e_rate = [qd_ref[i] - y[QD][i] for i in range(3)]
     integral = [(hold[i] - zeta_ff[i] - gains.kp[i] * e[i] - gains.kd[i] * e_rate[i])
                 / gains.ki[i] for i in range(3)]
-    pid = make(CdprPid, **{f"{g}[{i}]": getattr(gains, g.lower())[i - 1]
-                           for g in ("Kp", "Ki", "Kd") for i in (1, 2, 3)})
+    pid = make(CdprPid, bumpless_transfer=True,
+               **{f"{g}[{i}]": getattr(gains, g.lower())[i - 1]
+                  for g in ("Kp", "Ki", "Kd") for i in (1, 2, 3)})
     pid.enter_initialization_mode()
     pid.exit_initialization_mode()
     pid._integral = tuple(integral)
@@ -194,3 +195,23 @@ def test_the_transfer_is_committed_once_by_the_step():
     expected = pid_output(e, e_rate, pid._integral,
                           [get(pid, f"zeta_ff[{i}]") for i in (1, 2, 3)], gains)
     assert z2 == pytest.approx(list(expected), abs=1e-12)
+
+
+def test_without_bumpless_transfer_the_pid_ignores_d_zeta_ff():
+    """The transfer is opt-in (the shipped scenarios' results stay as they were): with
+    bumpless_transfer false, d_zeta_ff changes neither the torque nor the integral."""
+    pid = make(CdprPid)
+    pid.enter_initialization_mode()
+    pid.exit_initialization_mode()
+    pid._integral = (0.02, 0.03, 0.04)
+    setn(pid, {f"d_zeta_ff[{i}]": 0.5 for i in (1, 2, 3)})
+    before = [get(pid, f"zeta_m[{i}]") for i in (1, 2, 3)]
+    setn(pid, {f"d_zeta_ff[{i}]": 0.0 for i in (1, 2, 3)})
+    assert [get(pid, f"zeta_m[{i}]") for i in (1, 2, 3)] == before
+    setn(pid, {f"d_zeta_ff[{i}]": 0.5 for i in (1, 2, 3)})
+    assert pid.do_step(0.0, 1e-3)  # e = 0: an integral unchanged unless a transfer took from it
+    assert pid._integral == (0.02, 0.03, 0.04)
+    pid.set_boolean([next(v.value_reference for v in pid.vars.values()
+                          if v.name == "bumpless_transfer")], [True])
+    assert pid.do_step(1e-3, 1e-3)
+    assert pid._integral != (0.02, 0.03, 0.04)  # the check can fail: with it on, it takes

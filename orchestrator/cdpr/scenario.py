@@ -167,7 +167,9 @@ def _estimator_values(scenario: Scenario, variables_of: dict, out: dict):
         value = out["reference"].get(ref_name, _start(variables_of.get("reference", {}), ref_name))
         if value is not None and est_name in variables_of.get("estimator", {}):
             out["estimator"][est_name] = value
-    out["estimator"].update(scenario.estimator.settings)
+    for key, value in scenario.estimator.settings.items():  # to the FMU the key table names
+        entry = key_variable("estimator", key)
+        out[entry.roles[0]][entry.variable] = value
 
 
 def _parameter_values(scenario: Scenario, variables_of: dict, out: dict, problems: Problems):

@@ -39,7 +39,8 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     filter_time = 0.05                  # use_estimates; any CdprEstimator parameter below:
     update_period = 0.01                # forgetting, filter_time [s], update_period [s],
     rsd_max = 0.05                      # mass_prior_rsd, winch_prior_rsd, torque_noise [N.m],
-                                        # rsd_max, bound_low, bound_high, weigh (the initial
+                                        # rsd_max, bound_low, bound_high, weigh,
+                                        # bumpless_transfer (the PID's) (the initial
                                         # estimates: the reference's model)
 
     [sensing]                           # the plant's encoders: quantization and white noise
@@ -155,7 +156,8 @@ class Estimator:
         "mass_prior_rsd": positive(number), "winch_prior_rsd": positive(number),
         "torque_noise": positive(number, _unit("estimator", "torque_noise")),
         "rsd_max": positive(number),
-        "bound_low": in_unit_interval, "bound_high": at_least(1.0), "weigh": flag}
+        "bound_low": in_unit_interval, "bound_high": at_least(1.0), "weigh": flag,
+        "bumpless_transfer": flag}
 
     @classmethod
     def from_table(cls, table: Table) -> "Estimator":

@@ -84,6 +84,7 @@ SCENARIO_KEYS = (
     KeyVariable("estimator", "bound_low", _ESTIMATOR, "bound_low", unit="1", reserved=False),
     KeyVariable("estimator", "bound_high", _ESTIMATOR, "bound_high", unit="1", reserved=False),
     KeyVariable("estimator", "weigh", _ESTIMATOR, "weigh", reserved=False),
+    KeyVariable("estimator", "bumpless_transfer", ("pid",), "bumpless_transfer", reserved=False),
     KeyVariable("sensing", "encoder_counts", ("plant",), "encoder_counts"),
     KeyVariable("sensing", "q_noise", ("plant",), "q_noise", unit="rad"),
     KeyVariable("sensing", "qd_noise", ("plant",), "qd_noise", unit="rad/s"),
