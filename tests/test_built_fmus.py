@@ -488,7 +488,7 @@ def test_build_without_a_c_compiler_ships_pythonfmus_binary(tmp_path, monkeypatc
     """No C compiler: the build says so in one line and ships pythonfmu's own binary, with the
     module it loads, which still runs in a Python host."""
     from components import build
-    monkeypatch.setattr(build.shutil, "which", lambda name: None)
+    monkeypatch.setattr(shutil, "which", lambda name: None)
     built = build.build_fmus(tmp_path)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no C compiler" in err, err
