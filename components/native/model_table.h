@@ -2,6 +2,37 @@
  * The model's variables, as the build describes them (resources/fmi2_variables.txt), and the
  * values the front end holds for them: every variable's current value lives here, in C, so that
  * fmi2Get and fmi2Set are served without calling into Python. Generic: nothing of any model.
+ *
+ * THE CONTRACT of resources/fmi2_variables.txt: the build writes it
+ * (components/build/variables.py: variable_table; for FMI 3.0 also
+ * components/build/fmi3_description.py), model_load below reads it, and
+ * tests/test_build_package.py holds the two to it by a round trip over every FMU.
+ * UTF-8 text, one record a line, fields separated by one TAB, lines end with LF; a line of an
+ * unknown kind or with another number of fields is ignored. At most 4095 bytes a line.
+ *
+ *   guid        GUID                    the model description's guid (FMI 3.0: its
+ *                                       instantiationToken), checked at instantiation.
+ *   slave       MODULE  CLASS           the slave the front end imports: the module (in the
+ *                                       FMU's own package) and the class it defines.
+ *   category    NAME                    one per LogCategories/Category, in their order.
+ *   var         TYPE VR CAUSALITY VARIABILITY NAME
+ *                                       one per ScalarVariable, in ModelVariables order: the
+ *                                       k-th var line is variable k (1-based) of the lines below.
+ *                 TYPE        R Real, I Integer, E Integer declared as an Enumeration,
+ *                             B Boolean, S String;
+ *                 VR          the value reference, decimal;
+ *                 CAUSALITY   p parameter, c calculatedParameter, i input, o output, l local,
+ *                             x independent (FMI 2.0's default: local);
+ *                 VARIABILITY c constant, f fixed, t tunable, d discrete, n continuous
+ *                             (FMI 2.0's default: continuous);
+ *                 NAME        the variable's name (may hold anything but TAB and newline).
+ *   depends     OUTPUT [KNOWN...]       per ModelStructure/Outputs/Unknown that lists its
+ *                                       dependencies (an empty list: depends on none): the
+ *                                       output's index, then those of the knowns it depends on,
+ *                                       1-based var-line indices, after all var lines. An output
+ *                                       without a depends line depends on every known.
+ *   independent VR                      FMI 3.0 only: the value reference of the independent
+ *                                       variable (time), which the front end serves itself.
  */
 #ifndef PYFMU_MODEL_TABLE_H
 #define PYFMU_MODEL_TABLE_H
