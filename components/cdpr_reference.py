@@ -250,10 +250,13 @@ class CdprReference(CdprSlave):
         self._write(outputs)
 
     def _save(self):
+        if self._state is None:  # before initialization: no model state yet
+            return {"z": None, "model_time": None}
         return {"z": list(self._state.internal), "model_time": self._state.time}
 
     def _load(self, saved):
-        self._state = reference.ReferenceState(float(saved["model_time"]), list(saved["z"]))
+        self._state = (None if saved["z"] is None
+                       else reference.ReferenceState(float(saved["model_time"]), list(saved["z"])))
         self._estimates = None
         self._ff = None
 

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 HERE = Path(__file__).resolve().parent
 #: The environment of a host that knows nothing about Python: no LD_PRELOAD, LD_LIBRARY_PATH,
@@ -46,31 +47,65 @@ def wine_uri(path: Path) -> str:
     return "file:///Z:" + Path(path).resolve().as_uri()[len("file://"):]
 
 
+def fmi3_counterpart(fmu: Path) -> Path:
+    """The FMI 3.0 build of an FMI 2.0 FMU of ours: ``<its folder>/fmi3/<its name>``."""
+    return Path(fmu).parent / "fmi3" / Path(fmu).name
+
+
+class Binary(NamedTuple):
+    """What a host passes to instantiate an unzipped FMU: the shared library, the resources (an
+    FMI 2.0 URI or an FMI 3.0 path) and the GUID or instantiation token."""
+
+    library: str
+    resources: str
+    token: str
+
+
+def unzipped_binary(md, unzipped: Path, windows: bool = False) -> Binary:
+    """The :class:`Binary` of the FMU of model description ``md`` unzipped in ``unzipped``, for a
+    Linux host or (``windows``) a Windows one under wine; FMI 2.0 or 3.0 as ``md`` says."""
+    identifier = md.coSimulation.modelIdentifier
+    resources = unzipped / "resources"
+    if md.fmiVersion.startswith("3"):  # binaries/<arch>-<os>, a resource path with its separator
+        if windows:
+            return Binary(wine_path(unzipped / "binaries" / "x86_64-windows" / f"{identifier}.dll"),
+                          wine_path(resources) + "\\", md.instantiationToken)
+        return Binary(str(unzipped / "binaries" / "x86_64-linux" / f"{identifier}.so"),
+                      f"{resources}/", md.instantiationToken)
+    if windows:
+        return Binary(wine_path(unzipped / "binaries" / "win64" / f"{identifier}.dll"),
+                      wine_uri(resources), md.guid)
+    return Binary(str(unzipped / "binaries" / "linux64" / f"{identifier}.so"), resources.as_uri(),
+                  md.guid)
+
+
 def c_master_system(run, workdir: Path, stop: float, h: float, logging: bool = False,
-                    windows: bool = False) -> Path:
+                    windows: bool = False, fmi: int = 2, fmi3_dir: Path | None = None) -> Path:
     """The system file of tests/c_host/master.c for a resolved run, with the FMUs unzipped
     into ``workdir`` (a fresh folder outside the repository and the virtual environment);
-    ``windows``: for the master's Windows build under wine (binaries/win64, Z: paths)."""
+    ``windows``: for the master's Windows build under wine (binaries/win64, Z: paths);
+    ``fmi=3``: for ``fmi3_host master``, on the FMI 3.0 builds of the run's FMUs (the same
+    value references; an Enumeration set as an Int64), taken from ``fmi3_dir`` when given (the
+    same file names), else from the ``fmi3/`` folder beside each."""
     from fmpy import extract, read_model_description
     lines = ["logging"] if logging else []
     vrs = {}
     for inst in run.system.order:
-        fmu = workdir / Path(run.system.fmus[inst]).name
-        shutil.copy2(run.system.fmus[inst], fmu)
+        source = Path(run.system.fmus[inst])
+        fmu = workdir / source.name
+        if fmi == 3:
+            source = fmi3_dir / source.name if fmi3_dir else fmi3_counterpart(source)
+        shutil.copy2(source, fmu)
         md = read_model_description(str(fmu))
         vrs[inst] = {v.name: v.valueReference for v in md.modelVariables}
         unzipped = Path(extract(str(fmu), unzipdir=str(workdir / inst)))
-        if windows:
-            library = unzipped / "binaries" / "win64" / f"{md.coSimulation.modelIdentifier}.dll"
-            lines.append(f"fmu {inst} {wine_path(library)} {wine_uri(unzipped / 'resources')} "
-                         f"{md.guid}")
-        else:
-            library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-            lines.append(f"fmu {inst} {library} {(unzipped / 'resources').as_uri()} {md.guid}")
+        binary = unzipped_binary(md, unzipped, windows)
+        lines.append(f"fmu {inst} {binary.library} {binary.resources} {binary.token}")
     for inst, values in run.parameters.items():
         for name, value in values.items():
             kind = run.types[inst][name].lower()
-            kind = "integer" if kind == "enumeration" else kind  # set with fmi2SetInteger
+            if kind == "enumeration" and fmi == 2:
+                kind = "integer"  # set with fmi2SetInteger
             text = repr(float(value)) if kind == "real" else str(int(value))
             lines.append(f"{kind} {inst} {vrs[inst][name]} {text}")
     for c in run.system.connections:
@@ -85,44 +120,39 @@ def c_master_system(run, workdir: Path, stop: float, h: float, logging: bool = F
 
 
 def threaded_instances(fmus: dict[str, Path], workdir: Path, windows: bool = False) -> list[str]:
-    """The INSTANCE arguments of tests/c_host/threaded_host.c: instance name -> FMU file, each
-    unzipped into ``workdir``, printing all its Real outputs (``windows``: for its Windows
-    build under wine)."""
+    """The INSTANCE arguments of tests/c_host/threaded_host.c (of ``fmi3_host threads`` for FMI
+    3.0 FMUs): instance name -> FMU file, each unzipped into ``workdir``, printing all its Real
+    (Float64) outputs (``windows``: for its Windows build under wine)."""
     from fmpy import extract, read_model_description
     out = []
     for inst, fmu in fmus.items():
         md = read_model_description(str(fmu))
         unzipped = Path(extract(str(fmu), unzipdir=str(workdir / inst)))
-        library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-        uri = (unzipped / 'resources').as_uri()
-        if windows:
-            library = unzipped / "binaries" / "win64" / f"{md.coSimulation.modelIdentifier}.dll"
-            library, uri = wine_path(library), wine_uri(unzipped / "resources")
+        binary = unzipped_binary(md, unzipped, windows)
         vrs = ":".join(str(v.valueReference) for v in md.modelVariables
-                       if v.causality == "output" and v.type == "Real")
-        out.append(f"{inst},{library},{uri},{md.guid},{vrs}")
+                       if v.causality == "output" and v.type in ("Real", "Float64"))
+        out.append(f"{inst},{binary.library},{binary.resources},{binary.token},{vrs}")
     return out
 
 
 def state_host_args(fmu: Path, workdir: Path, starts: dict[str, float], outputs: list[str],
                     windows: bool = False) -> list[str]:
-    """The arguments of tests/c_host/state_host.c for ``fmu``, unzipped into ``workdir``:
-    LIBRARY RESOURCE_URI GUID, then the start values ``starts`` (variable name -> value) and the
-    Real ``outputs`` to print, by name (``windows``: for its Windows build under wine)."""
+    """The arguments of tests/c_host/state_host.c (of ``fmi3_host state`` for an FMI 3.0 FMU)
+    for ``fmu``, unzipped into ``workdir``: LIBRARY RESOURCES GUID-OR-TOKEN, then the start
+    values ``starts`` (variable name -> value) and the Real ``outputs`` to print, by name
+    (``windows``: for its Windows build under wine)."""
     from fmpy import extract, read_model_description
     md = read_model_description(str(fmu))
     variables = {v.name: v for v in md.modelVariables}
     unzipped = Path(extract(str(fmu), unzipdir=str(workdir / fmu.stem)))
-    library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    uri = (unzipped / "resources").as_uri()
-    if windows:
-        library = unzipped / "binaries" / "win64" / f"{md.coSimulation.modelIdentifier}.dll"
-        library, uri = wine_path(library), wine_uri(unzipped / "resources")
-    kinds = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"}
-    args = [str(library), uri, md.guid]
+    kinds = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b",
+             "Float64": "r", "Int32": "i"}
+    if md.fmiVersion.startswith("3"):
+        kinds["Enumeration"] = "e"  # an Int64 in FMI 3.0
+    args = list(unzipped_binary(md, unzipped, windows))
     for name, value in starts.items():
         v = variables[name]
-        text = repr(float(value)) if v.type == "Real" else str(int(value))
+        text = repr(float(value)) if kinds[v.type] == "r" else str(int(value))
         args.append(f"{kinds[v.type]}:{v.valueReference}={text}")
     args += [f"o:{variables[name].valueReference}" for name in outputs]
     return args
