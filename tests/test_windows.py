@@ -256,3 +256,53 @@ def test_the_fmu_state_round_trip_in_a_windows_host(wine, hosts, windows_embedde
                 host, fmu, tmp_path / f"{name}_{platform}_from_{other}", platform == "windows",
                 load=runs[other][1])
             assert np.max(np.abs(restored - uninterrupted[STATE_N:])) <= TOL, (name, platform)
+
+
+def test_fmi3_windows_dll_under_wine_with_its_embedded_python_matches_linux(
+        wine, hosts, windows_embedded, tmp_path):
+    """FMI 3.0: binaries/x86_64-windows/<id>.dll of the three embedded FMI 3.0 FMUs (imports:
+    Windows' own DLLs; every function fmi3_host calls exported), loaded by tests/c_host/
+    fmi3_host.c cross-compiled, in the wine prefix with no Python: instantiated, initialized,
+    100 Jacobi steps; the FMUs' python313.dll starts once, and x equals fmi3_host's Linux run of
+    the same FMUs to 1e-12 m (printed: whether bit for bit)."""
+    fmi3 = windows_embedded / "fmi3"
+    for name in ("CdprReference", "CdprPid", "CdprPlant"):
+        with zipfile.ZipFile(fmi3 / f"{name}.fmu") as z:
+            dll = tmp_path / f"{name}.dll"
+            dll.write_bytes(z.read(f"binaries/x86_64-windows/{name}.dll"))
+        dump = subprocess.run(["x86_64-w64-mingw32-objdump", "-p", str(dll)], capture_output=True,
+                              text=True).stdout
+        imported = {line.split()[-1].lower() for line in dump.splitlines() if "DLL Name" in line}
+        assert imported == {"kernel32.dll", "advapi32.dll", "msvcrt.dll"}, imported
+        assert "fmi3InstantiateCoSimulation" in dump and "fmi3DeserializeFMUState" in dump
+    assert not list(wine.drive_c().glob("**/python3*.dll"))
+    stop = 0.1  # s: 100 steps
+    exe = compile_windows_c_host("fmi3_host", tmp_path)
+    linux = compile_c_host("fmi3_host", tmp_path)
+    runs = {}
+    for platform in ("windows", "linux"):
+        workdir = tmp_path / platform
+        workdir.mkdir()
+        system = c_master_system(resolve(elasto_static(stop), windows_embedded), workdir, stop,
+                                 H, logging=True, windows=platform == "windows", fmi=3)
+        if platform == "windows":
+            started = time.perf_counter()
+            proc = wine.run([str(exe), "master", wine_path(system), wine_path(workdir / "x.csv")],
+                            workdir)
+            elapsed = time.perf_counter() - started
+            lines = runtime_lines(proc.stderr)
+            assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+            assert len(lines) == 3 and "from embedded in the FMU" in lines[0], proc.stderr[-2000:]
+            assert "python-win64\\python313.dll" in lines[0]
+            assert all("started by another FMU in this process" in line for line in lines[1:])
+        else:
+            proc = subprocess.run([str(linux), "master", str(system), str(workdir / "x.csv")],
+                                  env=BARE_ENV, capture_output=True, text=True, timeout=300)
+            assert proc.returncode == 0, proc.stderr[-3000:]
+        runs[platform] = np.loadtxt(workdir / "x.csv", delimiter=",", skiprows=1)
+    assert runs["windows"].shape == runs["linux"].shape == (100, 4)
+    difference = np.max(np.abs(runs["windows"] - runs["linux"]))
+    assert difference <= TOL
+    print(f"\nFMI 3.0 under wine, 100 steps in {elapsed:.2f} s: "
+          f"{'bit-identical to' if difference == 0 else 'within 1e-12 of'} Linux "
+          f"(largest difference {difference:.3g})")
