@@ -195,7 +195,8 @@ def _exercise(fmu_dir, tmp_path, name):
     vr = {v.get("name"): v.get("valueReference") for v in variables}
     enum = next((v.get("valueReference") for v in variables if v.tag == "Enumeration"), "-1")
     integer = next((v.get("valueReference") for v in variables if v.tag == "Int32"), "-1")
-    outputs = [v.get("valueReference") for v in variables if v.get("causality") == "output"]
+    outputs = [v.get("valueReference") for v in variables
+               if v.get("causality") == "output" and v.tag == "Float64"]
     proc = subprocess.run([sys.executable, "-c", _CHILD,
                            str(folder / "binaries" / "x86_64-linux" / f"{name}.so"),
                            str(folder / "resources"), root.get("instantiationToken"), vr["time"],
