@@ -1,9 +1,10 @@
 """Dynamic checks (``cdpr-cosim check --exercise``): run any FMI 2.0 or 3.0 co-simulation FMU
-(FMI 3.0: the checks of :mod:`.exercise_fmi3`, the others reported as not exercised).
+through the checks of the registry (:mod:`.exercise_rules`, filled by :mod:`.checks`) for its
+version; a check not registered for that version is reported as not exercised.
 
 Each check runs in a subprocess of its own (:mod:`.exercise_worker`) with a timeout, so that an
 FMU that crashes (a signal) or hangs gives a finding naming the call it died in, and the checker
-goes on with the next check. Each finding rests on a rule of :mod:`.exercise_rules`, which
+goes on with the next check. Each finding rests on a rule of the registry, which
 gives it its severity and source: a check fails when one of its findings is an error. A
 finding carries a reproducer: the exact sequence of FMI calls, with the statuses and values
 they returned.
@@ -19,7 +20,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from ..core.child import python_module
-from .exercise_rules import CHECKS, LOAD, NAMES, RULES
+from .checks import CHECKS, LOAD, NAMES, RULES
 from .findings import ERROR, SEVERITIES, Finding
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
@@ -200,7 +201,7 @@ def exercise_fmu(fmu, *, timeout: float = 30.0, seed: int = 0, sequences: int = 
         if progress is not None:
             for i in ids:
                 progress.advance(f"{label} {i} not run")
-        return [check_result(LOAD.id, [finding(label, LOAD.id, f"{label}: {why}")])] + \
+        return [check_result(LOAD, [finding(label, LOAD, f"{label}: {why}")])] + \
                [CheckResult(i, SKIP, [], "not run: see exercise.load") for i in ids]
     unzipped = str(extract(str(fmu)))
     try:

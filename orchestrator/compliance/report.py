@@ -102,13 +102,15 @@ def to_json(results: dict, strict: bool = False, exercised: dict | None = None) 
                   for r in RULES.values()},
     }
     if exercised is not None:
-        from .exercise_rules import CHECKS, RULES as EXERCISE_RULES, rules_of
+        from .checks import CHECKS, RULES as EXERCISE_RULES, rules_of
         doc["exercise"] = [{"fmu": fmu, "passed": exercise_passed({fmu: checks}, strict),
                             "counts": counts(f for r in checks for f in r.findings),
                             "checks": [r.to_dict() for r in checks]}
                            for fmu, checks in exercised.items()]
-        doc["exercise_checks"] = {c.id: {"summary": c.summary, "rules": list(rules_of(c.id))}
-                                  for c in CHECKS.values()}
+        doc["exercise_checks"] = {
+            cid: {f"fmi{v}": {"summary": c.summary, "rules": list(rules_of(cid, v))}
+                  for v, c in versions.items()}
+            for cid, versions in CHECKS.items()}
         doc["exercise_rules"] = {r.id: {"severity": r.severity, "section": r.section,
                                         "summary": r.summary}
                                  for r in EXERCISE_RULES.values()}

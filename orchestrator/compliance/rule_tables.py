@@ -1,7 +1,7 @@
 """The rule registries as Markdown tables: for ``check --list-rules`` and for the docs page.
 
 The static rules (:data:`.static.RULES`) and the dynamic checks and their rules
-(:mod:`.exercise_rules`) each have one owner; their tables in ``docs/compliance.md`` are
+(:mod:`.exercise_rules`, filled by :mod:`.checks`) each have one owner; their tables in ``docs/compliance.md`` are
 written from them by this module, between marker comments, never by hand::
 
     python -m orchestrator.compliance.rule_tables docs/compliance.md
@@ -15,7 +15,7 @@ import re
 import sys
 from pathlib import Path
 
-from . import exercise_rules
+from . import checks as exercise_rules
 from .static import RULES as STATIC_RULES
 
 _RULE_HEADER = ("| rule | severity | source | requires |", "|---|---|---|---|")
@@ -38,14 +38,22 @@ def static_rules() -> str:
 
 def exercise_checks() -> str:
     """The dynamic checks: the rules every check applies, then one row per check."""
-    every = ", ".join(f"`{r}`" for r in exercise_rules.EVERY_CHECK)
-    rows = [f"Whatever it does, every check applies {every}; besides:", "",
-            "| check | what it does | rules of its findings (besides those of every check) |",
-            "|---|---|---|"]
-    for c in exercise_rules.CHECKS.values():
-        rules = ", ".join(f"`{r}`" for r in c.rules) or "only those of every check"
-        rows.append(f"| `{c.id}` | {_cell(c.summary)} | {rules} |")
+    every = {v: ", ".join(f"`{r}`" for r in rules)
+             for v, rules in exercise_rules.EVERY_CHECK.items()}
+    rows = [f"Whatever it does, every check applies {every[2]} to an FMI 2.0 FMU, "
+            f"{every[3]} to an FMI 3.0 FMU; besides:", "",
+            "| check | FMI | what it does | rules of its findings (besides those of every "
+            "check) |", "|---|---|---|---|"]
+    for versions in exercise_rules.CHECKS.values():
+        for v, c in versions.items():
+            rows.append(check_row(c))
     return "\n".join(rows)
+
+
+def check_row(c) -> str:
+    """The table row of one registered check (:class:`.exercise_rules.Check`)."""
+    rules = ", ".join(f"`{r}`" for r in c.rules) or "only those of every check"
+    return f"| `{c.id}` | {c.fmi}.0 | {_cell(c.summary)} | {rules} |"
 
 
 def exercise_rules_table() -> str:

@@ -1,6 +1,7 @@
 """``exercise.dependencies``: an unknown changes only with the knowns its ModelStructure lists.
 
-FMI 2.0 §2.2.8 lets an FMU list, for each output and each initial unknown, the knowns it
+FMI 2.0 §2.2.8 (FMI 3.0 §2.4.8: ``<Output>`` and ``<InitialUnknown>``; the same check, with
+fmi3EnterInitializationMode for fmi2SetupExperiment and fmi2EnterInitializationMode) lets an FMU list, for each output and each initial unknown, the knowns it
 depends on. Masters order FMUs and find algebraic loops with these lists (OMSimulator does, at
 initialization and at every step), so a known left out of a list makes them use a stale value
 without a word, and a list that is absent ("depends on every known") makes them solve a loop
@@ -33,14 +34,38 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
-#: The rules of its findings (orchestrator/compliance/exercise_rules.py).
-UNDECLARED = "exercise.undeclared-dependency"
-UNCHECKED = "exercise.dependency-unchecked"
+from ..exercise_rules import check, rule
+from ..exercise_session import LEGAL, Defect, Skip
+from ..findings import ERROR, WARNING
+from .life_cycle import INDEPENDENT, INDEPENDENT3
+
+UNDECLARED = rule(
+    "exercise.undeclared-dependency", ERROR, "FMI 2.0 §2.2.8",
+    "a known that ModelStructure does not list for an initial unknown (in initialization "
+    "mode) or an output (at a communication point), set to another value alone, leaves "
+    "that unknown unchanged, bit for bit")
+UNCHECKED = rule(
+    "exercise.dependency-unchecked", WARNING, "interoperability, beyond FMI 2.0 §2.2.8",
+    "every known left out of a dependency list can be set to another value (0.1 % off "
+    "its start value, either way), so that the list can be checked")
+UNDECLARED3 = rule(
+    "exercise.fmi3-undeclared-dependency", ERROR, "FMI 3.0 §2.4.8",
+    "FMI 3.0: a known that ModelStructure does not list for an InitialUnknown (in "
+    "initialization mode) or an Output (at a communication point), set to another value "
+    "alone, leaves that unknown unchanged, bit for bit")
+UNCHECKED3 = rule(
+    "exercise.fmi3-dependency-unchecked", WARNING, "interoperability, beyond FMI 3.0 §2.4.8",
+    "FMI 3.0: every known left out of a dependency list can be set to another value (0.1 % "
+    "off its start value, either way), so that the list can be checked")
 
 #: Relative change of a Real known (absolute from 0).
 RELATIVE = 1e-3
 #: The types a known may have to be perturbed.
 SETTABLE = ("Real", "Integer", "Enumeration", "Boolean")
+#: FMI 3.0: the same, and the types read as Real (compared bit for bit) and as Integer.
+FLOATS3 = ("Float64", "Float32")
+INTEGERS3 = ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
+SETTABLE3 = FLOATS3 + INTEGERS3 + ("Enumeration", "Boolean")
 
 
 class Listed(NamedTuple):
@@ -52,16 +77,18 @@ class Listed(NamedTuple):
     knowns: list         # fmpy ModelVariables to perturb
 
 
-def _lists(md) -> list[Listed]:
+def _lists(md, fmi: int = 2) -> list[Listed]:
     """The lists with at least one unknown that gives its dependencies."""
-    settable = [v for v in md.modelVariables if v.type in SETTABLE]
+    settable = [v for v in md.modelVariables if v.type in (SETTABLE if fmi == 2 else SETTABLE3)
+                and not getattr(v, "dimensions", None)]
     knowns = {"InitialUnknowns": [v for v in settable if v.causality in ("input", "parameter")],
               "Outputs": [v for v in settable if v.causality == "input"]}
     out = []
     for name, unknowns in (("InitialUnknowns", md.initialUnknowns), ("Outputs", md.outputs)):
         # String unknowns are not compared (their values are pointers into the FMU)
         given = [u for u in unknowns or () if u.dependencies is not None
-                 and u.variable.type != "String"]
+                 and u.variable.type in (SETTABLE if fmi == 2 else SETTABLE3)
+                 and not getattr(u.variable, "dimensions", None)]
         if given and knowns[name]:
             out.append(Listed(name, [u.variable for u in given],
                               {u.variable.name: {d.name for d in u.dependencies} for u in given},
@@ -72,7 +99,7 @@ def _lists(md) -> list[Listed]:
 def _start(v):
     if v.type == "Boolean":
         return str(v.start).lower() in ("true", "1")
-    if v.type == "Real":
+    if v.type in ("Real",) + FLOATS3:
         return float(v.start) if v.start not in (None, "") else 0.0
     return int(v.start) if v.start not in (None, "") else 0
 
@@ -82,22 +109,32 @@ def _candidates(v) -> list:
     start = _start(v)
     if v.type == "Boolean":
         return [not start]
-    step = (abs(start) * RELATIVE or RELATIVE) if v.type == "Real" else 1
+    step = (abs(start) * RELATIVE or RELATIVE) if v.type in ("Real",) + FLOATS3 else 1
     low = float(v.min) if v.min not in (None, "") else None
     high = float(v.max) if v.max not in (None, "") else None
     return [x for x in (start + step, start - step)
             if x != start and (low is None or x >= low) and (high is None or x <= high)]
 
 
-def _kind(v) -> str:
-    return "Integer" if v.type == "Enumeration" else v.type
+def _kind(v, fmi: int) -> str:
+    """The accessor of ``v``'s values: fmi2Get<kind>, fmi3Get<kind>."""
+    if v.type == "Enumeration":
+        return "Integer" if fmi == 2 else "Int64"
+    return v.type
 
 
+_SUMMARY = ("for each dependency list of ModelStructure ({lists}), each known it leaves out "
+            "set alone to its start value ±0.1 % in a fresh instance: the initial unknowns "
+            "read in initialization mode, the outputs after it, before any step")
+
+
+@check("dependencies", _SUMMARY.format(lists="InitialUnknowns, Outputs"), fmi=(2,),
+       rules=(UNDECLARED, UNCHECKED, INDEPENDENT))
+@check("dependencies", _SUMMARY.format(lists="InitialUnknown, Output"), fmi=(3,),
+       rules=(UNDECLARED3, UNCHECKED3, INDEPENDENT3))
 def check_dependencies(s):
-    """The check, on a :class:`~.exercise_worker.Session` of the worker process."""
-    # The worker imports this module; its classes are taken when the check runs.
-    from .exercise_worker import Skip
-    lists = _lists(s.md)
+    """The check, on a session of either version (:mod:`..exercise_session`)."""
+    lists = _lists(s.md, s.fmi)
     if not lists:
         raise Skip("no ModelStructure list gives dependencies (or there is no known to set)")
     for listed in lists:
@@ -107,11 +144,11 @@ def check_dependencies(s):
 def _read(c, variables) -> dict:
     """Name -> value of ``variables``, a Real as the hex of its bytes (compared bit for bit)."""
     out = {}
-    for kind in ("Real", "Integer", "Boolean"):
-        chosen = [v for v in variables if _kind(v) == kind]
+    for kind in sorted({_kind(v, c.s.fmi) for v in variables}):
+        chosen = [v for v in variables if _kind(v, c.s.fmi) == kind]
         if chosen:
             _status, values = c.get(kind, [v.valueReference for v in chosen])
-            out.update((v.name, struct.pack("<d", x).hex() if kind == "Real" else x)
+            out.update((v.name, struct.pack("<d", x).hex() if kind in ("Real",) + FLOATS3 else x)
                        for v, x in zip(chosen, values))
     return out
 
@@ -121,14 +158,13 @@ def _probe(s, listed: Listed, known=None, value=None):
 
     Returns None when the FMU refused the value (the set or the initialization failed).
     """
-    from .exercise_worker import LEGAL
     initial = listed.name == "InitialUnknowns"
     c = s.instance()
     c.setup()
     c.enter()
     if not initial:
         c.exit()
-    accepted = known is None or c.set(_kind(known), [known.valueReference], [value],
+    accepted = known is None or c.set(_kind(known, s.fmi), [known.valueReference], [value],
                                       expect=None) in LEGAL
     values = _read(c, listed.unknowns) if accepted else None
     initialized = not initial or (accepted and c.exit(expect=None) in LEGAL)
@@ -139,18 +175,17 @@ def _probe(s, listed: Listed, known=None, value=None):
 
 
 def _check_list(s, listed: Listed):
-    from .exercise_worker import Defect
     base = []
 
     def baseline():
         for _ in range(2):
             values = _probe(s, listed)
             if values is None:
-                raise Defect("exercise.legal-call",
+                raise Defect("exercise.legal-call" if s.fmi == 2 else "exercise.fmi3-legal-call",
                              "initialization with the default start values failed")
             base.append(values)
         if base[0] != base[1]:
-            raise Defect("exercise.independent-instances",
+            raise Defect(INDEPENDENT if s.fmi == 2 else INDEPENDENT3,
                          "two fresh instances with the default start values differ: the "
                          "dependencies cannot be checked")
 
@@ -165,7 +200,6 @@ def _check_list(s, listed: Listed):
 
 
 def _perturb(s, listed: Listed, known, unlisted, base):
-    from .exercise_worker import Defect
     where = ("in initialization mode" if listed.name == "InitialUnknowns"
              else "after initialization, before any step")
     for value in _candidates(known):
@@ -177,12 +211,12 @@ def _perturb(s, listed: Listed, known, unlisted, base):
             first, others = changed[0], changed[1:]
             more = (f" (and {len(others)} more: {', '.join(others[:3])}"
                     f"{', ...' if len(others) > 3 else ''})" if others else "")
-            raise Defect(UNDECLARED,
+            raise Defect(UNDECLARED if s.fmi == 2 else UNDECLARED3,
                          f"{value!r} instead of {_start(known)!r} {where} changed {first} "
                          f"from {s.show_value(base[first])} to {s.show_value(values[first])}"
                          f"{more}, but {listed.name} does not list {known.name} among the "
                          f"dependencies of {first}")
         return
-    raise Defect(UNCHECKED,
+    raise Defect(UNCHECKED if s.fmi == 2 else UNCHECKED3,
                  f"{known.name} could not be checked: the FMU refused every value tried "
                  f"({', '.join(repr(v) for v in _candidates(known)) or 'none within its bounds'})")
