@@ -719,8 +719,9 @@ def test_list_rules_prints_the_tables_of_the_docs_page():
     assert proc.returncode == 0 and proc.stderr == ""
     page = DOCS_PAGE.read_text()
     tables = [line for line in proc.stdout.splitlines() if line.startswith("|")]
-    from orchestrator.compliance.exercise_rules import CHECKS, RULES as EXERCISE_RULES
-    assert len(tables) == 3 * 2 + len(RULES) + len(CHECKS) + len(EXERCISE_RULES)
+    from orchestrator.compliance.checks import CHECKS, RULES as EXERCISE_RULES
+    rows = sum(len(versions) for versions in CHECKS.values())  # a row per check and FMI version
+    assert len(tables) == 3 * 2 + len(RULES) + rows + len(EXERCISE_RULES)
     assert all(line in page for line in tables)
     for r in RULES.values():
         assert f"| `{r.id}` | {r.severity} | {r.section} | {r.summary} |" in proc.stdout

@@ -25,7 +25,8 @@ import pytest
 
 from orchestrator.compliance import check_fmu
 from orchestrator.compliance.exercise import CHECKS, RULES, exercise_fmu
-from orchestrator.compliance.exercise_rules import EVERY_CHECK, FMI3_CHECKS, LOAD, rules_of
+from orchestrator.compliance.checks import EVERY_CHECK, LOAD, rules_of
+from orchestrator.compliance.rule_tables import check_row
 from c_fmu_stubs import C_STATUS_STUBS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -449,7 +450,10 @@ def test_good_c_fmu_passes_every_check(good_lag):
     assert all(c["findings"] == [] for c in ex["checks"])
     assert ex["counts"] == {"error": 0, "warning": 0, "recommendation": 0}
     assert list(doc["exercise_checks"]) == list(CHECKS)
-    assert doc["exercise_checks"]["exercise.state"]["rules"] == list(rules_of("exercise.state"))
+    assert doc["exercise_checks"]["exercise.state"]["fmi2"]["rules"] == \
+        list(rules_of("exercise.state", 2))
+    assert doc["exercise_checks"]["exercise.state"]["fmi3"]["rules"] == \
+        list(rules_of("exercise.state", 3))
     assert doc["exercise_rules"] == {r.id: {"severity": r.severity, "section": r.section,
                                             "summary": r.summary} for r in RULES.values()}
 
@@ -551,10 +555,16 @@ def test_planted_defect_fails_or_warns_exactly_its_checks(lag_dir, d):
 
 
 def test_registry_every_rule_used_and_every_reference_a_rule():
-    used = set(EVERY_CHECK).union(*(c.rules for c in CHECKS.values()), *FMI3_CHECKS.values())
+    used = set().union(*EVERY_CHECK.values(), *(c.rules for versions in CHECKS.values()
+                                                for c in versions.values()))
     assert used <= set(RULES)
-    assert set(RULES) - used == {LOAD.id}  # the pseudo-check of an FMU that cannot run
+    assert set(RULES) - used == {LOAD}  # the pseudo-check of an FMU that cannot run
     assert set(RULES).isdisjoint(CHECKS)  # a rule id is never a check id
+    # every check is registered for both versions, each version's rules citing its standard
+    assert all(set(versions) == {2, 3} for versions in CHECKS.values())
+    for versions in CHECKS.values():
+        assert all("FMI 3.0" in RULES[r].section for r in versions[3].rules), versions[3]
+        assert not any(r.startswith("exercise.fmi3-") for r in versions[2].rules), versions[2]
 
 
 def test_as_the_reference_fmus_passes_with_warnings(lag_dir, tmp_path):
@@ -727,13 +737,15 @@ def test_help_and_bad_options():
 def test_docs_tables_are_the_registry():
     # the docs page's tables of dynamic checks and of their rules are the registry's entries
     page = (REPO / "docs" / "compliance.md").read_text()
-    for c in CHECKS.values():
-        rules = ", ".join(f"`{r}`" for r in c.rules) or "only those of every check"
-        assert f"| `{c.id}` | {c.summary} | {rules} |" in page, c.id
+    for versions in CHECKS.values():
+        for c in versions.values():
+            assert check_row(c) in page, (c.id, c.fmi)
+            assert f"| `{c.id}` | {c.fmi}.0 | {c.summary} |" in page
     for r in RULES.values():
         assert f"| `{r.id}` | {r.severity} | {r.section} | {r.summary} |" in page, r.id
-    every = ", ".join(f"`{r}`" for r in EVERY_CHECK)
-    assert f"every check applies {every};" in " ".join(page.split())  # across line breaks
+    every = [", ".join(f"`{r}`" for r in EVERY_CHECK[v]) for v in (2, 3)]
+    assert (f"every check applies {every[0]} to an FMI 2.0 FMU, {every[1]} to an FMI 3.0 FMU;"
+            in " ".join(page.split()))  # across line breaks
     for option in ("--timeout", "--seed", "--sequences"):
         assert option in page
 

@@ -43,10 +43,19 @@ def test_check_exercise_passes_them():
     doc = json.loads(proc.stdout)
     outcomes = {(fmu["fmu"].rsplit("/", 1)[-1], c["check"]): c["outcome"]
                 for fmu in doc["exercise"] for c in fmu["checks"]}
+    notes = {(fmu["fmu"].rsplit("/", 1)[-1], c["check"]): c["note"]
+             for fmu in doc["exercise"] for c in fmu["checks"]}
     for name in NAMES:
         for check in ("exercise.life-cycle", "exercise.reset", "exercise.state",
-                      "exercise.serialize"):
+                      "exercise.serialize", "exercise.interleaved", "exercise.corrupt-state",
+                      "exercise.value-references", "exercise.setup-arguments",
+                      "exercise.call-order", "exercise.random"):
             assert outcomes[(f"{name}.fmu", check)] == ("skip" if name == "Clocks" else "pass")
+    # every check of the registry runs on an FMI 3.0 co-simulation FMU: none is left out
+    assert not [k for k, note in notes.items() if "not exercised for FMI 3.0" in note]
+    # Feedthrough's inputs reach its outputs: non-finite and dependencies are exercised there
+    for check in ("exercise.non-finite", "exercise.dependencies"):
+        assert outcomes[("Feedthrough.fmu", check)] == "pass"
 
 
 def _planted(tmp_path, name, edit) -> Path:
@@ -87,3 +96,21 @@ def test_a_planted_defect_fails_exactly_its_rule(tmp_path, rule, edit):
     assert text != original, "the edit did not apply"
     errors = {f.rule for f in check_fmu(fmu) if f.severity == "error"}
     assert rule in errors and errors <= {rule, "fmi3.schema", "fmpy.validation"}, errors
+
+
+def test_a_planted_undeclared_dependency_fails_exactly_the_dependencies_check(tmp_path):
+    # Float64_continuous_output (vr 8) follows Float64_continuous_input (vr 7); the planted
+    # list says it depends on nothing
+    fmu = _planted(tmp_path, "Feedthrough", lambda x: x.replace(
+        '<Output valueReference="8" dependencies="7" dependenciesKind="constant"/>',
+        '<Output valueReference="8" dependencies=""/>'))
+    from orchestrator.compliance.exercise import exercise_fmu
+    results = exercise_fmu(fmu, sequences=2)
+    assert {r.check for r in results if r.outcome == "fail"} == {"exercise.dependencies"}
+    [dep] = [r for r in results if r.check == "exercise.dependencies"]
+    first = dep.findings[0]
+    assert (first.rule, first.severity) == ("exercise.fmi3-undeclared-dependency", "error")
+    assert first.section == "FMI 3.0 §2.4.8"
+    assert "Float64_continuous_input set alone" in first.message
+    assert "does not list Float64_continuous_input among the dependencies of " \
+           "Float64_continuous_output" in first.message
