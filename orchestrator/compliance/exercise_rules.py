@@ -80,10 +80,10 @@ def check(name: str, summary: str, *, fmi: tuple[int, ...], rules: tuple[str, ..
 
 LOAD = rule("exercise.load", ERROR, "FMI 2.0 §2.3, §4; FMI 3.0 §2.5, §4",
             "the FMU has a co-simulation interface and its binary for this platform loads")
-CRASH = rule("exercise.crash", ERROR, "FMI 2.0 §2.1.3; FMI 3.0 §2.2.3",
-             "no FMI call ends the process (a signal or an exit): the standard reports a "
-             "run-time exception such as an access violation as fmi2Fatal/fmi3Fatal")
-HANG = rule("exercise.hang", ERROR, "FMI 2.0 §2.1.3; FMI 3.0 §2.2.3",
+CRASH = rule("exercise.crash", ERROR, "FMI 2.0 §2.1.3",
+             "no FMI call ends the process (a signal or an exit): FMI 2.0 reports a run-time "
+             "exception such as an access violation as fmi2Fatal (FMI 3.0 §2.2.3 as fmi3Fatal)")
+HANG = rule("exercise.hang", ERROR, "FMI 2.0 §2.1.3",
             "every FMI call returns its status within --timeout seconds")
 ALLOWED_STATUS = rule(
     "exercise.allowed-status", ERROR, "FMI 2.0 §2.1.3",

@@ -84,9 +84,6 @@ def _non_finite(s: Session, var, value):
 
 
 
-@check("value-references", "fmi2Get/Set of Real, Integer, Boolean and String with value "
-       "references 99999, 2^32-1 and one of another type, each in a fresh instance, then "
-       "fmi2FreeInstance", fmi=(2,), rules=(INVALID_VR,))
 def _other_type_vr(s, kind, kinds=("Real", "Integer", "Boolean", "String")):
     """A value reference of another base type that this type does not use."""
     for other in kinds:
@@ -96,6 +93,9 @@ def _other_type_vr(s, kind, kinds=("Real", "Integer", "Boolean", "String")):
     return None, None
 
 
+@check("value-references", "fmi2Get/Set of Real, Integer, Boolean and String with value "
+       "references 99999, 2^32-1 and one of another type, each in a fresh instance, then "
+       "fmi2FreeInstance", fmi=(2,), rules=(INVALID_VR,))
 def check_value_references(s: Session):
     for kind in ("Real", "Integer", "Boolean", "String"):
         vr_other, other = _other_type_vr(s, kind)
