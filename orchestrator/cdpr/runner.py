@@ -42,11 +42,13 @@ def find_fmus(scenario: Scenario, fmu_dir, problems: Problems) -> dict:
     """Role -> FMU path: the scenario's choice, else ours from ``fmu_dir`` (the plant: the one
     its [plant] fmu names; ``fmu_dir`` None: the scenario must name every role's FMU); every
     FMU that is not there is noted in ``problems`` and left out. Ours are those of the
-    scenario's robot (:func:`.fmu_builds.scenario_fmu_folder`: for a robot other than the
-    paper's, in ``fmu_dir/<robot>``, built there when missing or stale)."""
+    scenario's robot and FMI version (:func:`.fmu_builds.scenario_fmu_folder`: for a robot
+    other than the paper's, in ``fmu_dir/<robot>``, built there when missing or stale; with
+    ``[simulation] fmi = 3``, the FMI 3.0 builds in the ``fmi3/`` sub-folder of that)."""
     out = {}
     files = {**DEFAULT_FMU_FILES, "plant": f"{scenario.plant_fmu}.fmu"}
     defaults = [r for r in scenario.roles if r not in scenario.fmus]
+    given_dir = fmu_dir
     if defaults and fmu_dir is not None:  # ours for the scenario's robot, built if need be
         try:
             fmu_dir = scenario_fmu_folder(scenario, fmu_dir)
@@ -54,8 +56,10 @@ def find_fmus(scenario: Scenario, fmu_dir, problems: Problems) -> dict:
             problems.add("[robot] file", str(exc))
             return out
     if defaults and fmu_dir is not None and not Path(fmu_dir).is_dir():
-        problems.add(f"--fmus {fmu_dir}", f"no such folder, and the FMUs of {', '.join(defaults)} "
-                     "are ours from it (run 'cdpr-cosim build' first, or name them in [fmus])")
+        where = "" if Path(fmu_dir) == Path(given_dir) else f" {fmu_dir}"
+        problems.add(f"--fmus {given_dir}", f"no such folder{where}, and the FMUs of "
+                     f"{', '.join(defaults)} are ours from it (run 'cdpr-cosim build' first, or "
+                     "name them in [fmus])")
         defaults = []
     for role in scenario.roles:
         given = scenario.fmus.get(role)

@@ -29,6 +29,7 @@ Scenario files (every table and key is optional; unknown ones are errors)::
     record = ["plant.tau[1]"]           # extra variables, "instance.variable"
     time_grid = "exact"                 # exact (t0 + k h) | nanoseconds (as libcosim)
     initial_inputs = "resolved"         # jacobi only: resolved | zero (as fmpy's SSP runner)
+    fmi = 2                             # our FMUs of FMI 2.0 (<fmu folder>) | 3.0 (<fmu folder>/fmi3)
 
     [robot]                             # the robot: its description file (relative to this
     file = "../../robots/paper4.toml"   # file; default: the paper robot), whose FMUs run it;
@@ -192,6 +193,18 @@ class Sensing:
         return out
 
 
+#: The FMI versions of our FMUs a scenario can run (``[simulation] fmi``).
+FMI_VERSIONS = (2, 3)
+
+
+def fmi_version(value) -> int:
+    """``[simulation] fmi``: 2 or 3, the FMI version of our FMUs the run takes."""
+    if isinstance(value, bool) or not isinstance(value, int) or value not in FMI_VERSIONS:
+        raise BadValue(f"{value!r} is not allowed; allowed values: "
+                       f"{', '.join(map(str, FMI_VERSIONS))} (FMI 2.0 or FMI 3.0 builds of our FMUs)")
+    return int(value)
+
+
 def _record_entry(item) -> tuple[str, str]:
     inst, dot, name = text(item).partition(".")
     if not dot or inst not in ROLE_NAMES or not name:
@@ -208,7 +221,9 @@ def _record(value) -> tuple:
 
 @dataclass(frozen=True)
 class Simulation:
-    """Time grid, coupling algorithm and recorded variables."""
+    """Time grid, coupling algorithm, recorded variables, and the FMI version of our FMUs
+    (``fmi``: 2, those of the FMU folder; 3, those of its ``fmi3/`` sub-folder; FMUs the
+    scenario names in ``[fmus]`` run in whatever version they are)."""
 
     start_time: float = 0.0
     stop_time: float = 15.0
@@ -217,12 +232,14 @@ class Simulation:
     record: tuple = ()
     time_grid: str = "exact"
     initial_inputs: str = "resolved"
+    fmi: int = 2
 
     #: How each key is checked on its own (a study's [simulation] uses the same checks).
     CHECKS: ClassVar[dict] = {
         "start_time": number, "stop_time": number, "step_size": positive(number, "s"),
         "algorithm": one_of(*ALGORITHMS), "record": _record,
-        "time_grid": one_of(*Execution.TIME_GRIDS), "initial_inputs": one_of(*Jacobi.INITIAL_INPUTS)}
+        "time_grid": one_of(*Execution.TIME_GRIDS), "initial_inputs": one_of(*Jacobi.INITIAL_INPUTS),
+        "fmi": fmi_version}
 
     @classmethod
     def from_table(cls, table: Table) -> "Simulation":
