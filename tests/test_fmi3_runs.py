@@ -218,16 +218,18 @@ def test_export_of_an_fmi_3_scenario_packs_the_fmi3_fmus_and_no_osp(fmu_dir, tmp
 
 
 def test_fmpys_ssp_runner_cannot_run_fmi_3_fmus(fmu_dir, tmp_path):
-    """fmpy 0.3.32's SSP runner instantiates every FMU that is not FMI 1.0 as an FMU2Slave and
-    reads and writes only the FMI 2.0 types: it cannot run the FMI 3.0 SSP (what
-    docs/other-tools.md says)."""
+    """fmpy 0.3.32's SSP runner instantiates every FMU that is not FMI 1.0 as an FMU2Slave (and
+    reads and writes only the FMI 2.0 types): it looks for an FMI 2.0 binary
+    (``binaries/linux64``), which an FMI 3.0 FMU does not have, so it cannot run the FMI 3.0
+    SSP (what docs/other-tools.md says); the archive's content is tested above."""
     sys.path.insert(0, str(Path(__file__).parent))
     from other_tools import run_fmpy_ssp
 
     three = export(scenario(PAPER[0], 3), tmp_path / "export", fmu_dir)
     with pytest.raises(Exception) as err:
         run_fmpy_ssp(three["ssp"], 0.01, 1e-3)
-    assert "Float64" in str(err.value) or "fmi2" in str(err.value), err.value
+    assert "Cannot find shared library" in str(err.value), err.value
+    assert "binaries/linux64/CdprReference.so" in str(err.value), err.value
 
 
 def test_export_cli_says_no_osp_for_fmi_3(fmu_dir, tmp_path):
@@ -238,4 +240,4 @@ def test_export_cli_says_no_osp_for_fmi_3(fmu_dir, tmp_path):
                           capture_output=True, text=True, cwd=REPO, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "libcosim" in proc.stdout + proc.stderr and "OSP" in proc.stdout + proc.stderr
-    assert (tmp_path / "out" / "rigid3.ssp").is_file() and not (tmp_path / "out" / "osp").exists()
+    assert (tmp_path / "out" / "rigid.ssp").is_file() and not (tmp_path / "out" / "osp").exists()

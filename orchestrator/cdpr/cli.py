@@ -64,7 +64,9 @@ def _export(args) -> int:
     from .runner import load_checked
     scenario = load_checked(args.scenario, args.fmus)
     written = export(scenario, args.out, args.fmus, overwrite=args.overwrite)
-    print(f"wrote {written['ssp']} and {written['osp']}")
+    print(f"wrote {written['ssp']}" + (f" and {written['osp']}" if written["osp"] else ""))
+    if written["note"]:
+        print(f"note: {written['note']}", file=sys.stderr)
     if scenario.simulation.algorithm != "jacobi":
         print(f"warning: {args.scenario} uses {scenario.simulation.algorithm} coupling; "
               "OMSimulator resolves the PID's feedthrough in dependency order, as ours does, but "

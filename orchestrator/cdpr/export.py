@@ -18,9 +18,15 @@ The FMUs packed into both files declare their Enumeration variables (the referen
 type not supported, variable with name ... will be ignored") and then refuses a system that
 sets one ("No such variable: reference:model"). Only the model description changes: the
 binary, the value references, the values and fmi2SetInteger are those of the Enumeration.
+
+A system with an FMI 3.0 FMU (``[simulation] fmi = 3``, or one named in ``[fmus]``) is exported
+as the SSP only, its FMUs packed as they are: libcosim (0.0.6, the OSP route) loads FMI 1.0 and
+2.0 FMUs only. The SSD is the same as for the FMI 2.0 FMUs, its connector and parameter types
+the SSP 1.0 ones of the FMI 3.0 types (Float64: Real, Int32: Integer).
 """
 from __future__ import annotations
 
+import shutil
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +34,7 @@ from pathlib import Path
 from lxml import etree
 
 from ..core.errors import CosimError
+from ..core.protocol import base_type
 from .outputs import claim_output
 from .runner import prepare
 from .scenario import Scenario
@@ -55,15 +62,24 @@ class ResolvedRun:
     parameters : dict
         Instance -> {variable: value}, including the resolved initial values.
     types : dict
-        Instance -> {variable: FMI type}.
+        Instance -> {variable: its FMI 2.0 base type (SSP 1.0's): Real, Integer, Boolean,
+        String or Enumeration}.
     scenario : Scenario
         The source scenario.
+    fmi : dict
+        Instance -> the FMI version of its FMU (2 or 3).
     """
 
     system: System
     parameters: dict
     types: dict
     scenario: Scenario
+    fmi: dict
+
+    @property
+    def has_fmi3(self) -> bool:
+        """Whether an FMU of the system is an FMI 3.0 one (then there is no OSP export)."""
+        return 3 in self.fmi.values()
 
 
 def resolve(scenario: Scenario, fmu_dir) -> ResolvedRun:
@@ -77,9 +93,10 @@ def resolve(scenario: Scenario, fmu_dir) -> ResolvedRun:
     for key, value in execution.initial_values().items():
         inst, _, name = key.partition(".")
         parameters[inst][name] = value
-    types = {inst: {n: v.type for n, v in slave.fmu.variables.items()}
+    types = {inst: {n: base_type(v.type) for n, v in slave.fmu.variables.items()}
              for inst, slave in execution.slaves.items()}
-    return ResolvedRun(execution.system, parameters, types, scenario)
+    fmi = {inst: slave.fmi for inst, slave in execution.slaves.items()}
+    return ResolvedRun(execution.system, parameters, types, scenario, fmi)
 
 
 def _text(value, kind: str) -> str:
@@ -189,15 +206,18 @@ def ssp_schema_problems(ssd: etree._Element) -> list[str]:
 
 
 def export(scenario: Scenario, out_dir, fmu_dir="fmus", overwrite: bool = False) -> dict:
-    """Write ``DIR/<scenario>.ssp`` and ``DIR/osp/OspSystemStructure.xml`` (FMUs beside it).
+    """Write ``DIR/<scenario>.ssp`` and ``DIR/osp/OspSystemStructure.xml`` (FMUs beside it);
+    a system with an FMI 3.0 FMU, the SSP only (libcosim runs no FMI 3.0 FMU).
 
     ``out_dir`` is claimed for ``export`` (:func:`~.outputs.claim_output`, with ``overwrite``):
     a folder of ``export`` holding anything else (another scenario's ``.ssp`` too) is refused.
+    An ``osp/`` folder of an earlier export there is removed when no OSP is written.
 
     Returns
     -------
     dict
-        Paths written and the resolved parameter values.
+        Paths written (``osp`` None when no OSP is written), the resolved parameter values,
+        and ``note``: why there is no OSP (None when there is one).
 
     Raises
     ------
@@ -213,21 +233,30 @@ def export(scenario: Scenario, out_dir, fmu_dir="fmus", overwrite: bool = False)
     ssp_path = out_dir / f"{scenario.name}.ssp"
     claim_output(out_dir, "export", overwrite, inputs=[scenario.source, *run.system.fmus.values()],
                  writes=(ssp_path.name, "osp"))
-    packed = {Path(path).name: portable_fmu(Path(path).read_bytes())
-              for path in dict.fromkeys(run.system.fmus.values())}
+    packed = {Path(path).name: (Path(path).read_bytes() if run.fmi[inst] == 3
+                                else portable_fmu(Path(path).read_bytes()))
+              for inst, path in run.system.fmus.items()}
     with zipfile.ZipFile(ssp_path, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", etree.tostring(ssd, xml_declaration=True,
                                                          encoding="UTF-8", pretty_print=True))
         for name, data in packed.items():
             z.writestr(f"resources/{name}", data)
     osp_dir = out_dir / "osp"
+    if run.has_fmi3:
+        fmi3 = ", ".join(i for i, v in run.fmi.items() if v == 3)
+        if osp_dir.is_dir():  # an earlier export's, which no longer matches the SSP
+            shutil.rmtree(osp_dir)
+        return {"ssp": str(ssp_path), "osp": None, "parameters": run.parameters,
+                "note": f"no OSP system structure: the FMUs of {fmi3} are FMI 3.0 ones, which "
+                        "libcosim (the OSP route) does not load; the SSP carries them"}
     osp_dir.mkdir(exist_ok=True)
     for name, data in packed.items():
         (osp_dir / name).write_bytes(data)
     osp_path = osp_dir / "OspSystemStructure.xml"
     osp_path.write_bytes(etree.tostring(build_osp(run), xml_declaration=True, encoding="UTF-8",
                                         pretty_print=True))
-    return {"ssp": str(ssp_path), "osp": str(osp_path), "parameters": run.parameters}
+    return {"ssp": str(ssp_path), "osp": str(osp_path), "parameters": run.parameters,
+            "note": None}
 
 
 # --- the FMUs as packed ---------------------------------------------------------------------------
