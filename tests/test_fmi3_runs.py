@@ -241,3 +241,27 @@ def test_export_cli_says_no_osp_for_fmi_3(fmu_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "libcosim" in proc.stdout + proc.stderr and "OSP" in proc.stdout + proc.stderr
     assert (tmp_path / "out" / "rigid.ssp").is_file() and not (tmp_path / "out" / "osp").exists()
+
+
+# --- one FMI 2.0 binding layer for the master and the compliance worker ---------------------------
+def test_the_exercise_workers_session_takes_the_masters_fmi2_binding(fmu_dir, tmp_path, monkeypatch):
+    """The worker's FMI 2.0 session gets its callback structure, its loaded binary and its C
+    types from orchestrator.core.fmi2_binding, as the master's slaves do."""
+    from orchestrator.compliance import exercise_worker
+    from orchestrator.core import fmi2_binding
+
+    made = []
+    real_callbacks, real_load = fmi2_binding.callbacks, fmi2_binding.load
+    monkeypatch.setattr(fmi2_binding, "callbacks", lambda log: made.append(real_callbacks(log))
+                        or made[-1])
+    monkeypatch.setattr(fmi2_binding, "load", lambda *a: made.append(real_load(*a)) or made[-1])
+    fmu = fmu_dir / "CdprPid.fmu"
+    session = exercise_worker.Session({"fmu": str(fmu), "unzipped": extract(str(fmu)),
+                                       "trace": str(tmp_path / "trace.txt")})
+    try:
+        assert [type(m).__name__ for m in made] == ["FMU2Slave", "fmi2CallbackFunctions"]
+        assert session.fmu is made[0] and session.callbacks is made[1]
+        assert session.types is fmi2_binding.TYPES
+        assert (session.VR, session.State) == (fmi2_binding.ValueReference, fmi2_binding.FMUState)
+    finally:
+        session.trace.close()

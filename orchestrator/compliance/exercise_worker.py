@@ -215,12 +215,9 @@ class Session:
 
     def __init__(self, cfg):
         from fmpy import read_model_description
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE, fmi2Boolean, fmi2FMUstate, fmi2Integer,
-                               fmi2Real, fmi2String, fmi2ValueReference)
-        from fmpy import calloc, free
         from pathlib import Path
+
+        from ..core import fmi2_binding  # the master's binding: one layer for both
 
         self.cfg = cfg
         self.trace = open(cfg["trace"], "w", encoding="utf-8")
@@ -228,22 +225,13 @@ class Session:
         self.findings: list[dict] = []
         self.md = md = read_model_description(cfg["fmu"], validate=False)
         self.cs = md.coSimulation
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=cfg["unzipped"],
-                             modelIdentifier=self.cs.modelIdentifier, instanceName="c1")
-        self.f = self.fmu._functions  # the raw ctypes functions: they return the status
+        self.fmu = fmi2_binding.load(cfg["unzipped"], md.guid, self.cs.modelIdentifier, "c1")
+        self.f = fmi2_binding.functions(self.fmu)  # the raw ctypes functions: they return the status
         self.resources = Path(cfg["unzipped"], "resources").as_uri()
-        self.VR, self.State = fmi2ValueReference, fmi2FMUstate
-        self.types = {"Real": (fmi2Real, float), "Integer": (fmi2Integer, int),
-                      "Boolean": (fmi2Boolean, lambda v: int(v)),
-                      "String": (fmi2String, lambda v: v)}
+        self.VR, self.State = fmi2_binding.ValueReference, fmi2_binding.FMUState
+        self.types = fmi2_binding.TYPES
         self.logs: dict[str, list] = {}
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy
-        addLoggerProxy(byref(cb))
-        self.callbacks = cb
+        self.callbacks = fmi2_binding.callbacks(self._log)
         de = md.defaultExperiment
         self.h = float(de.stepSize) if de is not None and de.stepSize else 1e-3
         self.t0 = float(de.startTime) if de is not None and de.startTime else 0.0
