@@ -265,3 +265,21 @@ def test_the_exercise_workers_session_takes_the_masters_fmi2_binding(fmu_dir, tm
         assert (session.VR, session.State) == (fmi2_binding.ValueReference, fmi2_binding.FMUState)
     finally:
         session.trace.close()
+
+
+def test_fmi_3_for_another_robot_builds_only_its_fmi3_fmus_on_demand(tmp_path):
+    from components.build import fmus_up_to_date
+
+    data = {"robot": {"file": str(REPO / "robots" / "paper4.toml")}, "simulation": {"fmi": 3}}
+    paper4 = parse_scenario(data, str(tmp_path / "s.toml"), tmp_path)
+    problems = Problems("test")
+    fmus = find_fmus(paper4, tmp_path / "fmus", problems)
+    folder = tmp_path / "fmus" / "paper4" / "fmi3"
+    assert problems.lines == [] and set(fmus) == {"reference", "pid", "plant"}
+    for path in fmus.values():
+        assert Path(path).parent == folder and read_model_description(path).fmiVersion == "3.0"
+    assert fmus_up_to_date(folder, paper4.robot_data)
+    assert not list((tmp_path / "fmus" / "paper4").glob("*.fmu"))  # no FMI 2.0 build
+    mtimes = {p: Path(p).stat().st_mtime_ns for p in fmus.values()}
+    assert find_fmus(paper4, tmp_path / "fmus", problems) == fmus  # current: not rebuilt
+    assert {p: Path(p).stat().st_mtime_ns for p in fmus.values()} == mtimes
