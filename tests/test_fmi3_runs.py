@@ -251,16 +251,19 @@ def test_the_exercise_workers_session_takes_the_masters_fmi2_binding(fmu_dir, tm
     from orchestrator.core import fmi2_binding
 
     made = []
-    real_callbacks, real_load = fmi2_binding.callbacks, fmi2_binding.load
-    monkeypatch.setattr(fmi2_binding, "callbacks", lambda log: made.append(real_callbacks(log))
-                        or made[-1])
+    real_load = fmi2_binding.load
+    # Not the real callbacks: fmpy's logger proxy keeps one Python logger per process, which
+    # the master's slaves share; a session's, collected after the test, would be called dead.
+    callbacks = object()
+    monkeypatch.setattr(fmi2_binding, "callbacks", lambda log: made.append(log) or callbacks)
     monkeypatch.setattr(fmi2_binding, "load", lambda *a: made.append(real_load(*a)) or made[-1])
     fmu = fmu_dir / "CdprPid.fmu"
     session = exercise_worker.Session({"fmu": str(fmu), "unzipped": extract(str(fmu)),
                                        "trace": str(tmp_path / "trace.txt")})
     try:
-        assert [type(m).__name__ for m in made] == ["FMU2Slave", "fmi2CallbackFunctions"]
-        assert session.fmu is made[0] and session.callbacks is made[1]
+        assert len(made) == 2 and type(made[0]).__name__ == "FMU2Slave"
+        assert session.fmu is made[0] and session.f is made[0]._functions
+        assert session.callbacks is callbacks and made[1] == session._log
         assert session.types is fmi2_binding.TYPES
         assert (session.VR, session.State) == (fmi2_binding.ValueReference, fmi2_binding.FMUState)
     finally:
