@@ -72,15 +72,29 @@ def test_fmi_3_takes_our_fmus_from_the_fmi3_folder(fmu_dir):
         assert read_model_description(path).fmiVersion == "3.0"
 
 
-def test_fmi_3_without_an_fmi3_folder_says_where_to_build(tmp_path):
-    (tmp_path / "fmus").mkdir()  # FMI 2.0 folder (empty), no fmi3/
+def test_an_fmu_folder_without_our_fmus_is_built_and_a_stale_one_only_warned_about(
+        tmp_path, fmu_dir, caplog):
+    """The paper robot's FMU folder is the user's: with none of our FMUs in it, run builds them
+    there (FMI 2.0: only those); one whose FMUs were built from other source is used as it is,
+    with a warning (it may hold FMUs made or changed on purpose)."""
+    import logging
+    import shutil
+    folder = tmp_path / "fmus"
     problems = Problems("test")
-    assert find_fmus(scenario(PAPER[0], 3), tmp_path / "fmus", problems) == {}
-    with pytest.raises(ScenarioError) as err:
-        problems.raise_if_any()
-    (line,) = err.value.problems
-    assert f"--fmus {tmp_path / 'fmus'}" in line and str(tmp_path / "fmus" / "fmi3") in line
-    assert "cdpr-cosim build" in line
+    found = find_fmus(scenario(PAPER[0]), folder, problems)
+    assert not problems.lines and set(found) == {"reference", "pid", "plant"}
+    assert all(Path(p).parent == folder for p in found.values())
+    assert not (folder / "fmi3").exists()
+    from components.build import fmus_up_to_date
+    assert fmus_up_to_date(folder)
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    shutil.copy(fmu_dir / "CdprPid.fmu", stale / "CdprPid.fmu")  # the others missing: stale
+    with caplog.at_level(logging.WARNING):
+        find_fmus(scenario(PAPER[0]), stale, Problems("test"))
+    assert not (stale / "CdprPlant.fmu").exists()
+    assert any("built from other source" in r.getMessage() and str(stale) in r.getMessage()
+               for r in caplog.records)
 
 
 def test_a_scenario_may_mix_fmi_versions(fmu_dir, tmp_path):

@@ -200,10 +200,10 @@ def test_overwrite_never_empties_a_folder_holding_the_inputs(tmp_path, fmu_dir):
 
 def test_bad_input_found_after_the_schema_check_leaves_no_folder(tmp_path, fmu_dir):
     scen = scenario_file(tmp_path, 0.05)
-    proc = cosim("run", scen, "--out", tmp_path / "no-run", "--fmus", tmp_path / "no-fmus", "--quiet")
-    assert proc.returncode == 2 and "no such folder" in proc.stderr  # bad input: nothing ran
     missing = tmp_path / "missing-fmu.toml"
     missing.write_text(f"[fmus]\nplant = '{tmp_path / 'nowhere.fmu'}'\n[simulation]\nstop_time = 0.05\n")
+    proc = cosim("run", missing, "--out", tmp_path / "no-run", "--fmus", fmu_dir, "--quiet")
+    assert proc.returncode == 2 and "nowhere.fmu" in proc.stderr  # bad input: nothing ran
     proc = cosim("study", tiny_study(tmp_path, missing), "--out", tmp_path / "no-study",
                  "--fmus", fmu_dir, "--quiet")
     assert proc.returncode == 2 and "nowhere.fmu" in proc.stderr

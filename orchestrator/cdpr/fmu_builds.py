@@ -43,7 +43,7 @@ def robot_folder(fmu_dir, robot: dict | None = None) -> Path:
 def fmu_folder(fmu_dir, robot: dict | None = None, fmi: int = 2) -> Path:
     """Where the FMUs of ``robot`` (FMU robot data; None: the paper robot) in FMI version
     ``fmi`` (2 or 3) are: :func:`robot_folder`, and for FMI 3.0 its ``fmi3/`` sub-folder."""
-    from components.fmi3_description import FMI3_FOLDER
+    from components.build.fmi3_description import FMI3_FOLDER
     folder = robot_folder(fmu_dir, robot)
     return folder / FMI3_FOLDER if fmi == 3 else folder
 
@@ -78,13 +78,26 @@ def ensure_fmus(fmu_dir, robot_file=None, robot: dict | None = None, fmi: int = 
 
 def scenario_fmu_folder(scenario, fmu_dir, build: bool | None = None) -> Path:
     """The folder of our FMUs for ``scenario``'s robot (its ``[robot] file``) and FMI version
-    (its ``[simulation] fmi``) under ``fmu_dir``. With ``build`` (default: for a robot other than the paper's, whose folder is
-    ours to manage) they are built first when missing or stale (:func:`ensure_fmus`)."""
+    (its ``[simulation] fmi``) under ``fmu_dir``, built first when missing or stale
+    (:func:`ensure_fmus`).
+
+    ``build`` None (the default): another robot's folder, ours to manage, is built when missing
+    or stale; the paper robot's folder (``fmu_dir`` itself, the user's) is built when it holds
+    none of our FMUs, and a stale one is only warned about (it may hold FMUs the user made or
+    changed on purpose). True or False: build when missing or stale, or never."""
+    from components.build import FMUS
     robot = getattr(scenario, "robot_data", None)
     simulation = getattr(scenario, "simulation", None)
     fmi = getattr(simulation, "fmi", 2)
-    if build is None:
-        build = not is_default_robot(robot)
-    if build:
+    folder = fmu_folder(fmu_dir, robot, fmi)
+    if build is None and is_default_robot(robot):
+        if not any((folder / f"{name}.fmu").exists() for name in FMUS):
+            return ensure_fmus(fmu_dir, None, robot, fmi)
+        from components.build import fmus_up_to_date
+        if not fmus_up_to_date(folder):
+            logger.warning("the FMUs in %s were built from other source (or one is missing): "
+                           "'cdpr-cosim build --out %s' rebuilds them", folder, fmu_dir)
+        return folder
+    if build or build is None:
         return ensure_fmus(fmu_dir, getattr(scenario, "robot_file", None), robot, fmi)
-    return fmu_folder(fmu_dir, robot, fmi)
+    return folder
