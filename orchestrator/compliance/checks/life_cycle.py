@@ -39,14 +39,7 @@ def life_cycle(s) -> list:
        "default start values, a few fmi2DoStep (DefaultExperiment step size, else 1 ms), "
        "terminate, free; twice in one process", fmi=(2,), rules=(INDEPENDENT,))
 def check_life_cycle(s: Session):
-    runs = []
-
-    for k in (1, 2):
-        s.attempt(f"life cycle {k} of 2", lambda: runs.append(life_cycle(s)))
-    if len(runs) == 2:
-        s.attempt("life cycle twice", lambda: s.compare(runs[0], runs[1],
-                                                        "exercise.independent-instances",
-                                                        "the second life cycle differs"))
+    _twice(s, INDEPENDENT)
 
 
 
@@ -55,12 +48,21 @@ def check_life_cycle(s: Session):
        "default start values, a few fmi3DoStep, terminate, free; twice in one process",
        fmi=(3,), rules=(INDEPENDENT3,))
 def check_life_cycle3(s: Session3):
-    runs = []
+    _twice(s, INDEPENDENT3)
+
+
+def _twice(s, rule_id):
+    """Two life cycles, each a scenario of its own, then their comparison, whose reproducer
+    is the calls of both."""
+    runs, calls = [], []
     for k in (1, 2):
         s.attempt(f"life cycle {k} of 2", lambda: runs.append(life_cycle(s)))
+        calls += s.lines
     if len(runs) == 2:
-        s.attempt("life cycle twice", lambda: s.compare(runs[0], runs[1], INDEPENDENT3,
-                                                        "the second life cycle differs"))
+        def compare():
+            s.lines = calls
+            s.compare(runs[0], runs[1], rule_id, "the second life cycle differs")
+        s.attempt("life cycle twice", compare)
 
 
 @check("reset", "run N steps, fmi2Reset, initialize again, run N steps", fmi=(2,),
