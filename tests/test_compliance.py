@@ -344,19 +344,19 @@ PLANTED = {
     "fmi2.start-required": sub('<Real start="0" unit="rad"/>', '<Real unit="rad"/>'),
     "fmi2.start-forbidden": sub('<Real unit="N.m"/>', '<Real start="1" unit="N.m"/>'),
     "fmi2.name-unique": sub('name="q_ref[2]"', 'name="q_ref[1]"'),
-    "fmi2.vr-unique": sub('valueReference="18"', 'valueReference="0"'),
+    "fmi2.vr-unique": sub('valueReference="21"', 'valueReference="0"'),
     "fmi2.alias": sub('name="q_ref[2]" valueReference="1"', 'name="q_ref[2]" valueReference="0"'),
     "fmi2.unit-declared": sub('<Real start="0" unit="rad"/>', '<Real start="0" unit="deg"/>'),
     "fmi2.declared-type": sub('<Real start="0" unit="rad"/>',
                               '<Real start="0" unit="rad" declaredType="Angle"/>'),
-    "fmi2.outputs": sub('<Unknown index="18" dependencies="3 6 9 12 15" dependenciesKind='
-                        '"dependent dependent dependent dependent dependent"/>\n', ''),
-    "fmi2.initial-unknowns": sub('<Unknown index="18" dependencies="3 6 9 12 15 21 27 28 31"/>\n',
+    "fmi2.outputs": sub('<Unknown index="21" dependencies="3 6 9 12 15 18" dependenciesKind='
+                        '"dependent dependent dependent dependent dependent dependent"/>\n', ''),
+    "fmi2.initial-unknowns": sub('<Unknown index="21" dependencies="3 6 9 12 15 18 24 30 32 35"/>\n',
                                  ''),
-    "fmi2.structure-index": sub('dependencies="3 6 9 12 15"', 'dependencies="3 6 9 12 99"'),
-    "fmi2.dependencies": sub('dependencies="3 6 9 12 15" dependenciesKind="dependent dependent '
-                             'dependent dependent dependent"',
-                             'dependencies="3 6 9 12 15" dependenciesKind="dependent"'),
+    "fmi2.structure-index": sub('dependencies="3 6 9 12 15 18"', 'dependencies="3 6 9 12 15 99"'),
+    "fmi2.dependencies": sub('dependencies="3 6 9 12 15 18" dependenciesKind="dependent dependent '
+                             'dependent dependent dependent dependent"',
+                             'dependencies="3 6 9 12 15 18" dependenciesKind="dependent"'),
     "fmi2.capability-flags": sub('canGetAndSetFMUstate="true"', 'canGetAndSetFMUstate="false"'),
     "fmi2.model-identifier": sub('modelIdentifier="CdprPid"', 'modelIdentifier="Cdpr-Pid"'),
     "fmi2.version": sub('fmiVersion="2.0"', 'fmiVersion="1.0"'),
@@ -385,10 +385,10 @@ def test_planted_violations_cover_every_model_description_error_rule():
 
 def test_initial_unknown_that_depends_on_an_unknown_is_an_error(fmu_dir, tmp_path):
     """The knowns of InitialUnknowns are the inputs, the variables with initial="exact" and the
-    independent variable: zeta_m[1] (index 16, an output) is none of them."""
+    independent variable: zeta_m[1] (index 19, an output) is none of them."""
     bad = edited(fmu_dir / "CdprPid.fmu", tmp_path / "CdprPid.fmu",
-                 sub('<Unknown index="18" dependencies="3 6 9 12 15 21',
-                     '<Unknown index="18" dependencies="3 6 9 12 15 16 21'))
+                 sub('<Unknown index="21" dependencies="3 6 9 12 15 18 24',
+                     '<Unknown index="21" dependencies="3 6 9 12 15 18 19 24'))
     findings = check_fmu(bad)
     assert [(f.severity, f.rule) for f in findings] == [("error", "fmi2.dependencies")]
     assert ("depends on 'zeta_m[1]' (causality=\"output\"), which is neither an input, a "
@@ -557,12 +557,12 @@ def test_an_output_depending_on_a_parameter_is_a_warning(tmp_path):
 
 
 def test_strict_fails_on_the_parameter_dependency_alone(fmu_dir, tmp_path):
-    # zeta_m[3] of our PID (no finding at all) made to list its gain Kp[3] (index 21)
+    # zeta_m[3] of our PID (no finding at all) made to list its gain Kp[3] (index 24)
     bad = edited(fmu_dir / "CdprPid.fmu", tmp_path / "CdprPid.fmu",
-                 sub('dependencies="3 6 9 12 15" dependenciesKind="dependent dependent '
-                     'dependent dependent dependent"',
-                     'dependencies="3 6 9 12 15 21" dependenciesKind="dependent dependent '
-                     'dependent dependent dependent dependent"'))
+                 sub('dependencies="3 6 9 12 15 18" dependenciesKind="dependent dependent '
+                     'dependent dependent dependent dependent"',
+                     'dependencies="3 6 9 12 15 18 24" dependenciesKind="dependent dependent '
+                     'dependent dependent dependent dependent dependent"'))
     findings = check_fmu(bad)
     assert [(f.severity, f.rule, f.variable) for f in findings] == \
         [("warning", "interop.parameter-dependency", "Kp[3]")]

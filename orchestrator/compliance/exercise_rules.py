@@ -82,7 +82,7 @@ LOAD = rule("exercise.load", ERROR, "FMI 2.0 §2.3, §4; FMI 3.0 §2.5, §4",
             "the FMU has a co-simulation interface and its binary for this platform loads")
 CRASH = rule("exercise.crash", ERROR, "FMI 2.0 §2.1.3",
              "no FMI call ends the process (a signal or an exit): FMI 2.0 reports a run-time "
-             "exception such as an access violation as fmi2Fatal (FMI 3.0 §2.2.3 as fmi3Fatal)")
+             "exception such as an access violation as fmi2Fatal (FMI 3.0 §2.2.4 as fmi3Fatal)")
 HANG = rule("exercise.hang", ERROR, "FMI 2.0 §2.1.3",
             "every FMI call returns its status within --timeout seconds")
 ALLOWED_STATUS = rule(
@@ -99,11 +99,11 @@ DEFAULT_STEP = rule(
     "fmi2DoStep with the default start values does not return fmi2Discard (if it does, "
     "the check cannot go on)")
 FMI3_ALLOWED_STATUS = rule(
-    "exercise.fmi3-allowed-status", ERROR, "FMI 3.0 §2.2.3",
+    "exercise.fmi3-allowed-status", ERROR, "FMI 3.0 §2.2.4",
     "FMI 3.0: a call returns an fmi3Status (0 to 4); fmi3Discard only from fmi3Set<type>, "
     "fmi3DoStep and fmi3EnterInitializationMode/fmi3ExitInitializationMode")
 FMI3_LEGAL_CALL = rule(
-    "exercise.fmi3-legal-call", ERROR, "FMI 3.0 §2.2.3, §4.2",
+    "exercise.fmi3-legal-call", ERROR, "FMI 3.0 §2.2.4, §2.3, §4.2",
     "FMI 3.0: a call the co-simulation state machine allows, with valid arguments, returns "
     "fmi3OK or fmi3Warning (fmi3InstantiateCoSimulation an instance, not NULL; fmi3DoStep in "
     "the random sequences may also return fmi3Discard)")

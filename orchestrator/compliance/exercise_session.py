@@ -324,7 +324,7 @@ class Session:
 
 
 # --- FMI 3.0 ---------------------------------------------------------------------------------
-#: The functions that may return fmi3Discard (FMI 3.0 §2.2.3; the others may not).
+#: The functions that may return fmi3Discard (FMI 3.0 §2.2.4; the others may not).
 MAY_DISCARD3 = {"fmi3DoStep", "fmi3EnterInitializationMode", "fmi3ExitInitializationMode"}
 NO_STATUS3 = {"fmi3InstantiateCoSimulation", "fmi3FreeInstance"}
 
@@ -334,7 +334,7 @@ def sname3(status) -> str:
 
 
 def disallowed3(fname, status) -> str | None:
-    """Why ``status`` is one ``fname`` may never return (FMI 3.0 §2.2.3), or None."""
+    """Why ``status`` is one ``fname`` may never return (FMI 3.0 §2.2.4), or None."""
     if not isinstance(status, int) or not 0 <= status <= 4:
         return f"{sname3(status)}, which is no fmi3Status"
     if status == DISCARD and fname not in MAY_DISCARD3 and not fname.startswith("fmi3Set"):

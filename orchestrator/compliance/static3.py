@@ -33,7 +33,7 @@ def rule(rule_id: str, severity: str, section: str, summary: str):
 RULES["fmi3.schema"] = Rule("fmi3.schema", ERROR, "FMI 3.0 §2.4 (fmi3ModelDescription.xsd)",
                             "modelDescription.xml is valid against the FMI 3.0 XML schema (fmpy)")
 
-#: The variable elements of FMI 3.0 (§2.4.7.5 and §2.4.7.6).
+#: The variable elements of FMI 3.0 (§2.4.7.4 and §2.4.7.5).
 TYPES = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
          "UInt64", "Boolean", "String", "Binary", "Enumeration", "Clock")
 FLOATS = ("Float32", "Float64")
@@ -259,11 +259,11 @@ def start(md: FMI3Model):
             yield f"{_var(v)}: has a start value, which initial=\"calculated\" forbids", v.name
 
 
-@rule("fmi3.unit-declared", ERROR, "FMI 3.0 §2.4.2, §2.4.3",
+@rule("fmi3.unit-declared", ERROR, "FMI 3.0 §2.4.3, §2.4.4",
       "units and display units used are declared in UnitDefinitions; declared types exist")
 def unit_declared(md: FMI3Model):
-    """§2.4.2: a ``unit`` is the name of a Unit of UnitDefinitions, a ``displayUnit`` the name
-    of one of its DisplayUnit elements; §2.4.3: a ``declaredType`` names a type definition."""
+    """§2.4.3: a ``unit`` is the name of a Unit of UnitDefinitions, a ``displayUnit`` the name
+    of one of its DisplayUnit elements; §2.4.4: a ``declaredType`` names a type definition."""
     for name, (_tag, unit, _display) in md.types.items():
         if unit is not None and unit not in md.units:
             yield f"type definition '{name}': unit \"{unit}\" is not in UnitDefinitions", None
@@ -333,7 +333,7 @@ def structure_references(md: FMI3Model):
 def initial_unknowns(md: FMI3Model):
     """§2.4.8, ``InitialUnknown``: the list holds (among others) "all variables with causality
     = output and (initial = approx or calculated)" and "all variables with causality =
-    calculatedParameter". A clocked variable (one with a ``clocks`` attribute, §2.4.7.3) has a
+    calculatedParameter". A clocked variable (one with a ``clocks`` attribute, §2.4.7.4) has a
     value only when its clock ticks, in Clock activation mode, not in Initialization Mode: it is
     no initial unknown (the Reference FMU Clocks lists only its unclocked output)."""
     listed = {int(e.vr) for e in md.structure if e.kind == "InitialUnknown"
@@ -346,11 +346,11 @@ def initial_unknowns(md: FMI3Model):
             yield f"{_var(v)} must be listed as ModelStructure/InitialUnknown", v.name
 
 
-@rule("fmi3.model-identifier", ERROR, "FMI 3.0 §2.4.1, §2.5",
+@rule("fmi3.model-identifier", ERROR, "FMI 3.0 §2.4.2, §2.5",
       "a CoSimulation modelIdentifier is a C name and names the binary "
       "binaries/x86_64-linux/<modelIdentifier>.so where that folder exists")
 def model_identifier(md: FMI3Model):
-    """§2.4.1, ``modelIdentifier``: "Short class name according to C syntax ... used as the
+    """§2.4.2, ``modelIdentifier``: "Short class name according to C syntax ... used as the
     name of the binary"; §2.5: ``binaries/<platformTuple>/<modelIdentifier>.<ext>``."""
     platform, ext = LINUX64
     folder = [m for m in md.members if m.startswith(f"binaries/{platform}/") and
@@ -397,7 +397,7 @@ def binary_symbols(md: FMI3Model):
             yield f"{member} does not export {', '.join(missing)}", None
 
 
-@rule("interop.fmi3-cosimulation", WARNING, "FMI 3.0 §4.3",
+@rule("interop.fmi3-cosimulation", WARNING, "FMI 3.0 §4.4",
       "the FMU has a CoSimulation interface (a co-simulation master needs one)")
 def cosimulation(md: FMI3Model):
     """§2.4.1: an FMU has at least one of ModelExchange, CoSimulation, ScheduledExecution; a

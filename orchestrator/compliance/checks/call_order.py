@@ -13,7 +13,7 @@ ILLEGAL_CALL = rule(
     "a call the co-simulation state machine forbids returns fmi2Error (not fmi2OK, not "
     "fmi2Fatal)")
 ILLEGAL_CALL3 = rule(
-    "exercise.fmi3-illegal-call", E, "FMI 3.0 §2.2.3, §4.2",
+    "exercise.fmi3-illegal-call", E, "FMI 3.0 §2.2.4, §2.3, §4.2",
     "FMI 3.0: a call the co-simulation state machine forbids returns fmi3Error (not fmi3OK, "
     "not fmi3Fatal, and the process goes on)")
 

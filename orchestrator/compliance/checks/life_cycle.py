@@ -18,7 +18,7 @@ INDEPENDENT3 = rule(
     "FMI 3.0: instances are independent: a second life cycle in the same process, and each of "
     "two instances stepped alternately, give the outputs of one instance alone, bit for bit")
 RESET_RESTORES3 = rule(
-    "exercise.fmi3-reset-restores", ERROR, "FMI 3.0 §2.3.6",
+    "exercise.fmi3-reset-restores", ERROR, "FMI 3.0 §2.3.1",
     "FMI 3.0: after fmi3Reset the instance is as after instantiation: a life cycle gives "
     "the outputs of the first one, or of a fresh instance, bit for bit")
 

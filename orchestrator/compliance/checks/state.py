@@ -13,7 +13,7 @@ from ..exercise_session import LEGAL, Defect, Session, Session3, need
 from ..findings import ERROR as E, WARNING as W
 
 _STATE = "robustness, beyond FMI 2.0 §2.1.8"
-_STATE3 = "robustness, beyond FMI 3.0 §2.3.8"
+_STATE3 = "robustness, beyond FMI 3.0 §2.2.7.4"
 
 STATE_RESTORES = rule(
     "exercise.state-restores", E, "FMI 2.0 §2.1.8",
@@ -44,7 +44,7 @@ SET_STATE_TRUTHFUL = rule(
     "fmi2SetFMUstate of a state that fmi2DeSerializeFMUstate accepted returns fmi2OK only "
     "when it restored it: not while it logs a message of status fmi2Error or worse")
 STATE_RESTORES3 = rule(
-    "exercise.fmi3-state-restores", E, "FMI 3.0 §2.3.8",
+    "exercise.fmi3-state-restores", E, "FMI 3.0 §2.2.7.4",
     "FMI 3.0: fmi3SetFMUState of a state from fmi3GetFMUState, or from "
     "fmi3DeserializeFMUState of fmi3SerializeFMUState's bytes (in the same or a fresh "
     "instance), repeats the outputs that followed it, bit for bit")

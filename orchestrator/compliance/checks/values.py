@@ -10,7 +10,7 @@ from ..exercise_session import BAD_VRS, Defect, Session, Session3, Skip, _real
 from ..findings import ERROR as E, WARNING as W
 
 _NON_FINITE = "robustness, beyond FMI 2.0 §2.1.3"
-_NON_FINITE3 = "robustness, beyond FMI 3.0 §2.2.3"
+_NON_FINITE3 = "robustness, beyond FMI 3.0 §2.2.4, §2.2.7.2"
 
 NON_FINITE_OUTPUT = rule(
     "exercise.non-finite-output", W, _NON_FINITE,
@@ -38,11 +38,11 @@ NON_FINITE_FATAL3 = rule(
     "FMI 3.0: a NaN or infinite Float64 input gives no fmi3Fatal, which ends every instance "
     "of the FMU (fmi3Error or fmi3Discard suffices)")
 INVALID_VR3 = rule(
-    "exercise.fmi3-invalid-vr", E, "FMI 3.0 §2.3.7",
+    "exercise.fmi3-invalid-vr", E, "FMI 3.0 §2.2.7.2",
     "FMI 3.0: fmi3Get/fmi3Set<type> with an unknown value reference, or one of another type, "
     "returns fmi3Error; the instance can still be freed")
 SETUP_FINITE3 = rule(
-    "exercise.fmi3-setup-finite", W, "robustness, beyond FMI 3.0 §2.3.6",
+    "exercise.fmi3-setup-finite", W, "robustness, beyond FMI 3.0 §2.3.2",
     "FMI 3.0: fmi3EnterInitializationMode with a NaN tolerance (toleranceDefined), a NaN "
     "startTime or a NaN stopTime (stopTimeDefined) returns fmi3Error: fmi3OK would let the "
     "run go on with no tolerance or no time")
