@@ -17,7 +17,7 @@ from components.physics.reference import (ELASTO_STATIC, RIGID, ReferenceParams,
                                           feedforward_torque, reference_outputs)
 from components.physics.sensing import SensingParams, measured_winches
 
-from tests.test_fmu_classes import get, make, setn
+from test_fmu_classes import get, make, setn
 
 H = 1e-3
 

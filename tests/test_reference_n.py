@@ -240,7 +240,7 @@ def four_cable_slave(monkeypatch):
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("model", reference.REFERENCE_MODELS)
 def test_four_cable_reference_slave(four_cable_slave, model, method):
-    from tests.test_fmu_classes import get, make
+    from test_fmu_classes import get, make
     slave = make(four_cable_slave, model=reference.REFERENCE_MODELS.index(model),
                  tension_method=list(tension.DISTRIBUTION_METHODS).index(method))
     slave.enter_initialization_mode()
