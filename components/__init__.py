@@ -1,3 +1,4 @@
-"""CDPR co-simulation components: pure physics and the three FMI 2.0 slave classes."""
+"""CDPR co-simulation components: pure physics, the five slave classes (FMI 2.0 and FMI 3.0
+FMUs) and their build."""
 
 __version__ = "0.1.0"

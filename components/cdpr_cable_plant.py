@@ -1,4 +1,4 @@
-"""FMI 2.0 co-simulation slave: the CDPR plant with cables that have mass (lumped-mass chains).
+"""Co-simulation slave (FMI 2.0 and FMI 3.0 FMUs): the CDPR plant with cables that have mass (lumped-mass chains).
 
 Thin glue over :mod:`.physics.cable_plant`. It has every variable of :class:`CdprPlant` (the
 same inputs, outputs and parameters, declared by CdprPlant) plus the cable's material density,

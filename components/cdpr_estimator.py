@@ -1,4 +1,4 @@
-"""FMI 2.0 co-simulation slave: online estimate of the payload mass and of the winch data.
+"""Co-simulation slave (FMI 2.0 and FMI 3.0 FMUs): online estimate of the payload mass and of the winch data.
 
 Thin glue over :mod:`.physics.estimator`'s model (recursive least squares with forgetting on
 the filtered winch equations; docs/estimator.md), for the robot's N winches. The outputs are

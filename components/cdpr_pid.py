@@ -1,4 +1,4 @@
-"""FMI 2.0 co-simulation slave: per-winch PID with feed-forward (paper eqs. 3-4).
+"""Co-simulation slave (FMI 2.0 and FMI 3.0 FMUs): per-winch PID with feed-forward (paper eqs. 3-4).
 
 Thin glue over :mod:`.physics.pid`. The output zeta_m depends directly on the inputs set at
 the current communication point (direct feedthrough, declared in ModelStructure); the

@@ -1,4 +1,4 @@
-"""FMI 2.0 co-simulation slave: the 'real' CDPR (EE on elastic cables, with winches).
+"""Co-simulation slave (FMI 2.0 and FMI 3.0 FMUs): the 'real' CDPR (EE on elastic cables, with winches).
 
 Thin glue over :mod:`.physics.plant`: it declares the variables, maps them to lists and calls
 the physics.

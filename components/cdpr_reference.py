@@ -1,4 +1,4 @@
-"""FMI 2.0 co-simulation slave: helix trajectory, feed-forward and reference models.
+"""Co-simulation slave (FMI 2.0 and FMI 3.0 FMUs): helix trajectory, feed-forward and reference models.
 
 Thin glue over :mod:`.physics.reference`. The parameter ``model``, an FMI Enumeration
 (``ReferenceModel``), selects the reference model (paper §2; the two elasto-dynamic readings:

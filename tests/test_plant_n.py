@@ -22,8 +22,7 @@ from components.physics.geometry import cable_vectors
 from components.physics.trajectory import start_point
 
 REPO = Path(__file__).resolve().parents[1]
-#: A checkout of the code before N cables (commit b8ea44b); the bit-identity tests need it.
-BASE_TREE = Path(os.environ.get("CDPR_BASE_TREE", "/work/wt/base"))
+from base_tree import WHY_NOT, base_tree
 
 #: robots/paper4.toml: the paper's robot with a fourth exit point, tensions in [5, 500] N.
 PAPER4_EXIT_POINTS = ((2.0, -2.0, 3.5), (-2.0, -2.0, 3.5), (0.0, 2.0, 3.5), (2.0, 2.0, 3.5))
@@ -119,9 +118,10 @@ def _results_of(tree: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def both_trees():
-    if not (BASE_TREE / "components" / "physics" / "cable_plant.py").is_file():
-        pytest.skip(f"no checkout of commit b8ea44b at {BASE_TREE} (set CDPR_BASE_TREE)")
-    return _results_of(BASE_TREE), _results_of(REPO)
+    before = base_tree()
+    if before is None:
+        pytest.skip(WHY_NOT)
+    return _results_of(before), _results_of(REPO)
 
 
 def test_cable_plant_physics_is_bit_identical_to_before_for_three_cables(both_trees):

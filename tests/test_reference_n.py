@@ -17,8 +17,10 @@ from components.physics.closed_loop import simulate
 from components.physics.params import HelixParams, PidGains, RobotParams
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The code before issue 28's N cables (commit b8ea44b), read-only.
-BASE = Path("/work/wt/base")
+from base_tree import WHY_NOT, base_tree
+
+#: The code before issue 28's N cables (commit b8ea44b).
+BASE = base_tree()
 
 # Every reference function on random inputs, printed as JSON (repr-exact floats).
 _PROBE = textwrap.dedent('''
@@ -66,8 +68,7 @@ def _probe(root, *extra):
     return json.loads(proc.stdout)
 
 
-needs_base = pytest.mark.skipif(not (BASE / "components" / "physics" / "reference.py").exists(),
-                                reason="no worktree of the code before N cables")
+needs_base = pytest.mark.skipif(BASE is None, reason=WHY_NOT)
 
 
 @needs_base

@@ -168,3 +168,12 @@ def test_star_that_matches_nothing_names_it(tmp_path, paper4_fmus):
     assert lines[1].startswith("[[vary]] 1 parameter: FMU instance 'plant' (CdprPlant.fmu) has "
                                "no variable 'Jx[*]'")
     assert len(lines) == 2
+
+
+def test_the_tables_checks_are_the_key_tables():
+    """[estimator] and [sensing] check exactly the keys the key table maps to FMU variables:
+    a key added to one and not the other would be refused, or read and never set."""
+    from orchestrator.cdpr.scenario_file import Estimator, Sensing
+    from orchestrator.cdpr.scenario_keys import keys_of
+    assert set(Estimator.CHECKS) == set(keys_of("estimator"))
+    assert set(Sensing.CHECKS) == set(keys_of("sensing"))

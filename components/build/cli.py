@@ -11,8 +11,9 @@ from .robot import robot_build
 
 def main(argv=None) -> int:
     """Command-line entry: ``python -m components.build [--out DIR] [--robot FILE]
-    [--embed-python]``."""
-    parser = argparse.ArgumentParser(description="Build the CDPR FMUs (FMI 2.0 co-simulation).")
+    [--embed-python] [--fmi 2|3|both]``."""
+    parser = argparse.ArgumentParser(description="Build the CDPR FMUs (FMI 2.0 and FMI 3.0 "
+                                                 "co-simulation).")
     parser.add_argument("--out", default=None,
                         help="output folder (default: fmus/; with --robot, that robot's folder "
                              "under fmus/)")

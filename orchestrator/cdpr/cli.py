@@ -257,8 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .reproduce import SCENARIO_SETS
     from .study.cli import add_study_arguments, add_tune_arguments, at_least_one
     parser = argparse.ArgumentParser(prog="cdpr-cosim", description=(
-        "Elasto-dynamic model-based control of a cable-driven parallel robot "
-        "as FMI 2.0 co-simulation FMUs."))
+        "Elasto-dynamic model-based control of cable-driven parallel robots "
+        "as FMI 2.0 and FMI 3.0 co-simulation FMUs."))
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress and FMU messages")
     parser.add_argument("--traceback", action="store_true", help="show a traceback on errors")
@@ -386,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_workspace)
 
     from ..compliance.command import DESCRIPTION, add_arguments
-    p = sub.add_parser("check", help="check FMUs against the FMI 2.0 standard",
+    p = sub.add_parser("check", help="check FMUs against the FMI 2.0 or FMI 3.0 standard",
                        description=DESCRIPTION)
     add_arguments(p)
     p.set_defaults(func=_check)

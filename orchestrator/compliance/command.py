@@ -12,7 +12,7 @@ from pathlib import Path
 from . import check_fmus
 from . import report
 
-DESCRIPTION = ("Check FMUs against the FMI 2.0 standard. Every finding is an error (the "
+DESCRIPTION = ("Check FMUs against the FMI 2.0 or FMI 3.0 standard. Every finding is an error (the "
                "standard is violated), a warning (allowed, but likely to break importers) or a "
                "recommendation (this project's house rules: units, descriptions). Exit 1 on "
                "errors; with --strict also on warnings and recommendations. With --exercise "

@@ -20,7 +20,7 @@ from ...core.algorithms import ALGORITHMS
 from ...core.execution import Execution
 from ...core.observers import TimeSeriesObserver
 from ...core.system import System
-from ..roles import connections_among
+from ..roles import cable_count, connections_among
 from ..runner import prepare, variables_of
 from ..schema import CalibrationSettings, Scenario
 from .identify import Noise
@@ -82,9 +82,15 @@ def experiment_setup(scenario: Scenario, fmu_dir) -> ExperimentSetup:
         If the scenario cannot be run (FMUs, parameters, interfaces).
     """
     execution = prepare(scenario, fmu_dir, progress=False)
+    variables = variables_of(execution.system.fmus)
+    cables = cable_count(variables)
+    if cables != 3:  # the identification's unknowns and the holds are those of three cables
+        from .model import CalibrationDesignError
+        raise CalibrationDesignError(
+            f"{scenario.source}: [robot] file: the robot has {cables} cables; calibrate "
+            "identifies robots of 3 cables only so far")
     initial = execution.initial_values()
     home = tuple(initial[f"plant.l0[{i}]"] for i in (1, 2, 3))
-    variables = variables_of(execution.system.fmus)
     params = execution.parameters
     reference = real_values(variables["reference"], params["reference"])
     return ExperimentSetup(

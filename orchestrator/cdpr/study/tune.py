@@ -46,7 +46,7 @@ import numpy as np
 from ...core.errors import CosimError, Interrupted
 from ...core.execution import step_count
 from ..outputs import OutputFolderError, check_output, claim_output, folder_owner
-from ..schema import Scenario, Study, Vary
+from ..schema import Scenario, ScenarioError, Study, Vary
 from .engine import Engine, engine_context, fmu_messages_wanted, run_sample
 from .plan import Plan, plan_study
 from .rows import SampleRow
@@ -248,8 +248,14 @@ def synthetic_cost(gains: dict, target: dict) -> float:
 
 def winch_loops(scenario, fmu_dir) -> list:
     """The three winch loops of the scenario's plant, from its nominal data."""
+    from ..roles import cable_count
     from ..runner import resolve_fmus, variables_of
-    variables = variables_of(resolve_fmus(scenario, fmu_dir))["plant"]
+    every = variables_of(resolve_fmus(scenario, fmu_dir))
+    cables = cable_count(every)
+    if cables != 3:  # the loops, the gain space and the tasks are those of three winches
+        raise ScenarioError(f"{scenario.source}: [robot] file: the robot has {cables} cables; tune "
+                        "tunes the gains of robots of 3 cables only so far")
+    variables = every["plant"]
 
     def value(name):
         for table in (scenario.parameters.get("plant", {}), scenario.robot):
