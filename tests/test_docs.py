@@ -25,6 +25,9 @@ HEADING = re.compile(r"^(#{1,6})[ \t]+(.+?)(?:[ \t]+#+)?[ \t]*$", re.M)
 #: Top-level folders of the repository: a backticked path starting with one is a file of ours.
 TOP = ("components", "orchestrator", "tests", "benchmarks", "scenarios", "docs", "fmus")
 REPO_PATH = re.compile(rf"^(?:{'|'.join(TOP)})/[\w./-]*$")
+#: What the build writes under fmus/ (not committed; only fmus/README.md is ours): a page may
+#: name such a file, which a fresh clone has only once the FMUs are built.
+BUILD_OUTPUT = re.compile(r"^fmus/(?!README\.md$).+")
 
 
 def _rel(page: Path) -> str:
@@ -100,7 +103,8 @@ def test_every_relative_link_and_anchor_resolves(page):
 def test_every_repository_file_named_in_backticks_exists(page):
     text = page.read_text(encoding="utf-8")
     named = {m.group(2) for m in INLINE_CODE.finditer(FENCE.sub("", text))}
-    missing = sorted(p for p in named if REPO_PATH.match(p) and not (REPO / p).exists())
+    missing = sorted(p for p in named if REPO_PATH.match(p) and not BUILD_OUTPUT.match(p)
+                     and not (REPO / p).exists())
     assert missing == [], f"{_rel(page)} names files that do not exist: {missing}"
 
 
