@@ -351,7 +351,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_tune)
 
     from .workspace import METHODS as WORKSPACE_METHODS
-    from components.physics.tension import DISTRIBUTION_METHODS
     p = sub.add_parser("statics", help="tensions, tension margin and payload sag at one pose",
                        description="For the robot of a description file (or a shipped one: "
                                    "paper, paper4) at one pose: the tensions that hold its "
