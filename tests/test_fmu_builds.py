@@ -112,7 +112,7 @@ def test_fmus_cannot_model_a_robot_whose_cables_differ_named_by_a_scenario(tmp_p
 def test_the_paper_robot_named_by_file_uses_the_fmu_folder_itself(tmp_path):
     s = parse_scenario({"robot": {"file": str(REPO / "robots/paper.toml")}}, base_dir=tmp_path)
     assert s.robot_data == robot_data.ROBOT and s.robot == {}
-    assert scenario_fmu_folder(s, tmp_path / "fmus") == tmp_path / "fmus"  # nothing built
+    assert scenario_fmu_folder(s, tmp_path / "fmus", build=False) == tmp_path / "fmus"
     assert not (tmp_path / "fmus").exists()
 
 

@@ -555,9 +555,10 @@ def test_every_command_has_help(command):
 
 
 def test_cli_errors_are_one_line_without_traceback(tmp_path, fmu_dir):
+    missing_fmu = tmp_path / "missing-fmu.toml"
+    missing_fmu.write_text("[fmus]\nplant = 'nowhere.fmu'\n")
     for args in (["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path)],
-                 ["run", str(paper_scenario_dir() / "rigid.toml"), "--out", str(tmp_path),
-                  "--fmus", str(tmp_path / "nowhere")]):
+                 ["run", str(missing_fmu), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir)]):
         proc = cli(*args)
         assert proc.returncode == 2  # bad input: nothing ran
         assert proc.stderr.startswith("error: ") and proc.stderr.count("\n") == 1
