@@ -262,9 +262,10 @@ def test_fmi3_windows_dll_under_wine_with_its_embedded_python_matches_linux(
         wine, hosts, windows_embedded, tmp_path):
     """FMI 3.0: binaries/x86_64-windows/<id>.dll of the three embedded FMI 3.0 FMUs (imports:
     Windows' own DLLs; every function fmi3_host calls exported), loaded by tests/c_host/
-    fmi3_host.c cross-compiled, in the wine prefix with no Python: instantiated, initialized,
-    100 Jacobi steps; the FMUs' python313.dll starts once, and x equals fmi3_host's Linux run of
-    the same FMUs to 1e-12 m (printed: whether bit for bit)."""
+    fmi3_host.c cross-compiled, in the module's wine prefix (where an earlier test may have
+    installed a CPython as a user has it: the FMUs' own must still be the one started):
+    instantiated, initialized, 100 Jacobi steps; the FMUs' python313.dll starts once, and x
+    equals fmi3_host's Linux run of the same FMUs to 1e-12 m (printed: whether bit for bit)."""
     fmi3 = windows_embedded / "fmi3"
     for name in ("CdprReference", "CdprPid", "CdprPlant"):
         with zipfile.ZipFile(fmi3 / f"{name}.fmu") as z:
@@ -275,7 +276,6 @@ def test_fmi3_windows_dll_under_wine_with_its_embedded_python_matches_linux(
         imported = {line.split()[-1].lower() for line in dump.splitlines() if "DLL Name" in line}
         assert imported == {"kernel32.dll", "advapi32.dll", "msvcrt.dll"}, imported
         assert "fmi3InstantiateCoSimulation" in dump and "fmi3DeserializeFMUState" in dump
-    assert not list(wine.drive_c().glob("**/python3*.dll"))
     stop = 0.1  # s: 100 steps
     exe = compile_windows_c_host("fmi3_host", tmp_path)
     linux = compile_c_host("fmi3_host", tmp_path)
